@@ -208,7 +208,11 @@ impl Actuator {
     pub fn register(&self, q: f64) -> u16 {
         let t = (q - self.closed) / (self.open - self.closed);
         let r = (t * 1000.0).round();
-        if r.is_nan() { 1000 } else { r.clamp(0.0, 1000.0) as u16 }
+        if r.is_nan() {
+            1000
+        } else {
+            r.clamp(0.0, 1000.0) as u16
+        }
     }
 
     /// Joint angle for a register value (clamped to 0..=1000).
@@ -309,7 +313,10 @@ impl<'a> Builder<'a> {
     }
 
     fn line_of(&self, offset: usize) -> usize {
-        self.text[..offset.min(self.text.len())].matches('\n').count() + 1
+        self.text[..offset.min(self.text.len())]
+            .matches('\n')
+            .count()
+            + 1
     }
 
     /// The line of `key = ...` in the table that starts at `span` (sub-tables
@@ -317,13 +324,20 @@ impl<'a> Builder<'a> {
     fn line_in(&self, span: &Range<usize>, key: &str) -> usize {
         let start = span.start.min(self.text.len());
         let body = &self.text[start..];
-        let header = body.lines().next().unwrap_or("").trim().trim_matches(['[', ']']).to_string();
+        let header = body
+            .lines()
+            .next()
+            .unwrap_or("")
+            .trim()
+            .trim_matches(['[', ']'])
+            .to_string();
         let mut offset = start;
         for (n, l) in body.split_inclusive('\n').enumerate() {
             let t = l.trim_start();
             if n > 0 && t.starts_with('[') {
                 let h = t.trim_end().trim_matches(['[', ']']);
-                if header.is_empty() || !(h.starts_with(&format!("{header}.")) && !t.starts_with("[[")) {
+                if header.is_empty() || !h.starts_with(&format!("{header}.")) || t.starts_with("[[")
+                {
                     break;
                 }
             }
@@ -341,7 +355,12 @@ impl<'a> Builder<'a> {
         self.line_of(start)
     }
 
-    fn err(&self, line: Option<usize>, field: impl Into<String>, message: impl Into<String>) -> SpecError {
+    fn err(
+        &self,
+        line: Option<usize>,
+        field: impl Into<String>,
+        message: impl Into<String>,
+    ) -> SpecError {
         SpecError {
             file: self.path.to_path_buf(),
             line,
@@ -350,7 +369,13 @@ impl<'a> Builder<'a> {
         }
     }
 
-    fn at(&self, span: &Range<usize>, key: &str, field: String, message: impl Into<String>) -> SpecError {
+    fn at(
+        &self,
+        span: &Range<usize>,
+        key: &str,
+        field: String,
+        message: impl Into<String>,
+    ) -> SpecError {
         self.err(Some(self.line_in(span, key)), field, message)
     }
 
@@ -361,7 +386,9 @@ impl<'a> Builder<'a> {
                 .span()
                 .and_then(|s| {
                     let l = self.text[..s.start].rsplit('\n').next().unwrap_or("");
-                    l.split('=').next().map(|k| k.trim().trim_matches('[').trim_matches(']').to_string())
+                    l.split('=')
+                        .next()
+                        .map(|k| k.trim().trim_matches('[').trim_matches(']').to_string())
                 })
                 .filter(|k| !k.is_empty() && !k.contains(' '))
                 .unwrap_or_default();
@@ -390,7 +417,12 @@ impl<'a> Builder<'a> {
                 .join(urdf_rel.get_ref());
             let urdf_joints = urdf::load(&urdf_path).map_err(|mut e| {
                 if e.line.is_none() && e.file == urdf_path {
-                    e.message = format!("{} (referenced at {}:{})", e.message, self.path.display(), self.line_of(urdf_rel.span().start));
+                    e.message = format!(
+                        "{} (referenced at {}:{})",
+                        e.message,
+                        self.path.display(),
+                        self.line_of(urdf_rel.span().start)
+                    );
                 }
                 e
             })?;
@@ -412,7 +444,12 @@ impl<'a> Builder<'a> {
                 entries.push((entry, span));
             }
             if let Some((name, (_, span))) = overrides.into_iter().next() {
-                return Err(self.at(&span, "name", "joint.name".into(), format!("joint {name:?} is not in the URDF")));
+                return Err(self.at(
+                    &span,
+                    "name",
+                    "joint.name".into(),
+                    format!("joint {name:?} is not in the URDF"),
+                ));
             }
         } else {
             for j in &file.joints {
@@ -420,7 +457,11 @@ impl<'a> Builder<'a> {
             }
         }
         if entries.is_empty() {
-            return Err(self.err(None, "joint", "a spec needs at least one [[joint]] (or a `hand.urdf`)"));
+            return Err(self.err(
+                None,
+                "joint",
+                "a spec needs at least one [[joint]] (or a `hand.urdf`)",
+            ));
         }
 
         // Links, discovered from the tree.
@@ -458,7 +499,12 @@ impl<'a> Builder<'a> {
                 let field = format!("joint[{}].parent", e.name);
                 return Err(match &e.parent {
                     None => self.at(span, "name", field, "missing field `parent`"),
-                    Some(p) => self.at(span, "parent", field, format!("link {p:?} is not the base link or the child of any joint")),
+                    Some(p) => self.at(
+                        span,
+                        "parent",
+                        field,
+                        format!("link {p:?} is not the base link or the child of any joint"),
+                    ),
                 });
             }
         }
@@ -469,17 +515,37 @@ impl<'a> Builder<'a> {
             let (e, span) = &entries[i];
             let f = |k: &str| format!("joint[{}].{k}", e.name);
             if joint_names.contains_key(&e.name) {
-                return Err(self.at(span, "name", f("name"), format!("duplicate joint name {:?}", e.name)));
+                return Err(self.at(
+                    span,
+                    "name",
+                    f("name"),
+                    format!("duplicate joint name {:?}", e.name),
+                ));
             }
-            let child_name = e.child.clone().ok_or_else(|| self.at(span, "name", f("child"), "missing field `child`"))?;
+            let child_name = e
+                .child
+                .clone()
+                .ok_or_else(|| self.at(span, "name", f("child"), "missing field `child`"))?;
             let child = link_of[&child_name];
             if joints.iter().any(|j: &Joint| j.child == child) || child == 0 {
-                return Err(self.at(span, "child", f("child"), format!("link {child_name:?} already has a parent joint")));
+                return Err(self.at(
+                    span,
+                    "child",
+                    f("child"),
+                    format!("link {child_name:?} already has a parent joint"),
+                ));
             }
             let kind = match e.kind.as_deref().unwrap_or("revolute") {
                 "revolute" => JointKind::Revolute,
                 "fixed" => JointKind::Fixed,
-                other => return Err(self.at(span, "type", f("type"), format!("unsupported joint type {other:?} (revolute or fixed)"))),
+                other => {
+                    return Err(self.at(
+                        span,
+                        "type",
+                        f("type"),
+                        format!("unsupported joint type {other:?} (revolute or fixed)"),
+                    ));
+                }
             };
             let xyz = e.xyz.unwrap_or([0.0; 3]);
             let rpy = e.rpy.unwrap_or([0.0; 3]);
@@ -490,41 +556,107 @@ impl<'a> Builder<'a> {
             let (mut lower, mut upper) = (0.0, 0.0);
             let mut drive = Drive::None;
             if kind == JointKind::Revolute {
-                let a = e.axis.ok_or_else(|| self.at(span, "name", f("axis"), "a revolute joint needs `axis`"))?;
+                let a = e.axis.ok_or_else(|| {
+                    self.at(span, "name", f("axis"), "a revolute joint needs `axis`")
+                })?;
                 let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
                 if !(n.is_finite() && n > 1e-9) {
-                    return Err(self.at(span, "axis", f("axis"), "axis must be a non-zero finite vector"));
+                    return Err(self.at(
+                        span,
+                        "axis",
+                        f("axis"),
+                        "axis must be a non-zero finite vector",
+                    ));
                 }
                 axis = [a[0] / n, a[1] / n, a[2] / n];
-                lower = e.lower.ok_or_else(|| self.at(span, "name", f("lower"), "a revolute joint needs `lower` (radians)"))?;
-                upper = e.upper.ok_or_else(|| self.at(span, "name", f("upper"), "a revolute joint needs `upper` (radians)"))?;
+                lower = e.lower.ok_or_else(|| {
+                    self.at(
+                        span,
+                        "name",
+                        f("lower"),
+                        "a revolute joint needs `lower` (radians)",
+                    )
+                })?;
+                upper = e.upper.ok_or_else(|| {
+                    self.at(
+                        span,
+                        "name",
+                        f("upper"),
+                        "a revolute joint needs `upper` (radians)",
+                    )
+                })?;
                 if !(lower.is_finite() && upper.is_finite() && lower < upper) {
-                    return Err(self.at(span, "lower", f("lower"), format!("limits must be finite with lower < upper (got {lower}, {upper})")));
+                    return Err(self.at(
+                        span,
+                        "lower",
+                        f("lower"),
+                        format!("limits must be finite with lower < upper (got {lower}, {upper})"),
+                    ));
                 }
                 if let Some(m) = &e.mimic {
                     if !(m.multiplier.is_finite() && m.offset.is_finite()) {
-                        return Err(self.at(span, "mimic", f("mimic"), "multiplier and offset must be finite"));
+                        return Err(self.at(
+                            span,
+                            "mimic",
+                            f("mimic"),
+                            "multiplier and offset must be finite",
+                        ));
                     }
-                    mimics.push((joints.len(), m.joint.clone(), m.multiplier, m.offset, span.clone()));
+                    mimics.push((
+                        joints.len(),
+                        m.joint.clone(),
+                        m.multiplier,
+                        m.offset,
+                        span.clone(),
+                    ));
                 } else {
-                    let max_velocity = e
-                        .max_velocity
-                        .or(file.defaults.max_velocity)
-                        .ok_or_else(|| self.at(span, "name", f("max_velocity"), "missing `max_velocity` (rad/s) and no [defaults] value"))?;
+                    let max_velocity =
+                        e.max_velocity
+                            .or(file.defaults.max_velocity)
+                            .ok_or_else(|| {
+                                self.at(
+                                    span,
+                                    "name",
+                                    f("max_velocity"),
+                                    "missing `max_velocity` (rad/s) and no [defaults] value",
+                                )
+                            })?;
                     let max_acceleration = e
                         .max_acceleration
                         .or(file.defaults.max_acceleration)
-                        .ok_or_else(|| self.at(span, "name", f("max_acceleration"), "missing `max_acceleration` (rad/s²) and no [defaults] value"))?;
+                        .ok_or_else(|| {
+                            self.at(
+                                span,
+                                "name",
+                                f("max_acceleration"),
+                                "missing `max_acceleration` (rad/s²) and no [defaults] value",
+                            )
+                        })?;
                     if !(max_velocity.is_finite() && max_velocity > 0.0) {
-                        return Err(self.at(span, "max_velocity", f("max_velocity"), "must be a positive number"));
+                        return Err(self.at(
+                            span,
+                            "max_velocity",
+                            f("max_velocity"),
+                            "must be a positive number",
+                        ));
                     }
                     if !(max_acceleration.is_finite() && max_acceleration > 0.0) {
-                        return Err(self.at(span, "max_acceleration", f("max_acceleration"), "must be a positive number"));
+                        return Err(self.at(
+                            span,
+                            "max_acceleration",
+                            f("max_acceleration"),
+                            "must be a positive number",
+                        ));
                     }
                     if let Some(l) = e.locked
                         && !(l.is_finite() && l >= lower && l <= upper)
                     {
-                        return Err(self.at(span, "locked", f("locked"), "the lock value must lie within the limits"));
+                        return Err(self.at(
+                            span,
+                            "locked",
+                            f("locked"),
+                            "the lock value must lie within the limits",
+                        ));
                     }
                     drive = Drive::Dof(dofs.len());
                     dofs.push(Dof {
@@ -538,7 +670,12 @@ impl<'a> Builder<'a> {
                     });
                 }
             } else if e.mimic.is_some() || e.locked.is_some() {
-                return Err(self.at(span, "type", f("type"), "a fixed joint cannot have `mimic` or `locked`"));
+                return Err(self.at(
+                    span,
+                    "type",
+                    f("type"),
+                    "a fixed joint cannot have `mimic` or `locked`",
+                ));
             }
             joint_names.insert(e.name.clone(), joints.len());
             joints.push(Joint {
@@ -555,18 +692,37 @@ impl<'a> Builder<'a> {
             });
         }
         if dofs.len() > MAX_DOF {
-            return Err(self.err(None, "joint", format!("{} independent joints; at most {MAX_DOF} are supported", dofs.len())));
+            return Err(self.err(
+                None,
+                "joint",
+                format!(
+                    "{} independent joints; at most {MAX_DOF} are supported",
+                    dofs.len()
+                ),
+            ));
         }
         for (ji, source, multiplier, offset, span) in mimics {
             let field = format!("joint[{}].mimic.joint", joints[ji].name);
-            let dof = dofs
-                .iter()
-                .position(|d| d.name == source)
-                .ok_or_else(|| self.at(&span, "mimic", field, format!("{source:?} is not an independent revolute joint")))?;
-            joints[ji].drive = Drive::Mimic { dof, multiplier, offset };
+            let dof = dofs.iter().position(|d| d.name == source).ok_or_else(|| {
+                self.at(
+                    &span,
+                    "mimic",
+                    field,
+                    format!("{source:?} is not an independent revolute joint"),
+                )
+            })?;
+            joints[ji].drive = Drive::Mimic {
+                dof,
+                multiplier,
+                offset,
+            };
         }
         // Joint command order is the file's order, not the tree order.
-        let file_rank: HashMap<&str, usize> = entries.iter().enumerate().map(|(i, (e, _))| (e.name.as_str(), i)).collect();
+        let file_rank: HashMap<&str, usize> = entries
+            .iter()
+            .enumerate()
+            .map(|(i, (e, _))| (e.name.as_str(), i))
+            .collect();
         let mut perm: Vec<usize> = (0..dofs.len()).collect();
         perm.sort_by_key(|&d| file_rank[dofs[d].name.as_str()]);
         let mut remap = vec![0; dofs.len()];
@@ -577,7 +733,15 @@ impl<'a> Builder<'a> {
         for j in &mut joints {
             j.drive = match j.drive {
                 Drive::Dof(d) => Drive::Dof(remap[d]),
-                Drive::Mimic { dof, multiplier, offset } => Drive::Mimic { dof: remap[dof], multiplier, offset },
+                Drive::Mimic {
+                    dof,
+                    multiplier,
+                    offset,
+                } => Drive::Mimic {
+                    dof: remap[dof],
+                    multiplier,
+                    offset,
+                },
                 Drive::None => Drive::None,
             };
         }
@@ -587,15 +751,38 @@ impl<'a> Builder<'a> {
         for c in &file.couplings {
             let span = c.span();
             let c = c.get_ref();
-            let distal = dof_of(&c.distal).ok_or_else(|| self.at(&span, "distal", "coupling.distal".into(), format!("{:?} is not an independent joint", c.distal)))?;
-            let middle = dof_of(&c.middle).ok_or_else(|| self.at(&span, "middle", "coupling.middle".into(), format!("{:?} is not an independent joint", c.middle)))?;
+            let distal = dof_of(&c.distal).ok_or_else(|| {
+                self.at(
+                    &span,
+                    "distal",
+                    "coupling.distal".into(),
+                    format!("{:?} is not an independent joint", c.distal),
+                )
+            })?;
+            let middle = dof_of(&c.middle).ok_or_else(|| {
+                self.at(
+                    &span,
+                    "middle",
+                    "coupling.middle".into(),
+                    format!("{:?} is not an independent joint", c.middle),
+                )
+            })?;
             if distal == middle {
-                return Err(self.at(&span, "distal", "coupling.distal".into(), "a joint cannot be coupled to itself"));
+                return Err(self.at(
+                    &span,
+                    "distal",
+                    "coupling.distal".into(),
+                    "a joint cannot be coupled to itself",
+                ));
             }
             couplings.push(DistalCoupling { distal, middle });
         }
 
-        let link = |name: &str, span: &Range<usize>, key: &str, field: String| -> Result<usize, SpecError> {
+        let link = |name: &str,
+                    span: &Range<usize>,
+                    key: &str,
+                    field: String|
+         -> Result<usize, SpecError> {
             link_of
                 .get(name)
                 .copied()
@@ -605,12 +792,29 @@ impl<'a> Builder<'a> {
         let lsec = file.links.get_ref();
         let named = NamedLinks {
             palm: link(&lsec.palm, &ls, "palm", "links.palm".into())?,
-            tips: lsec.tips.iter().map(|t| link(t, &ls, "tips", "links.tips".into())).collect::<Result<_, _>>()?,
-            middles: lsec.middles.iter().map(|t| link(t, &ls, "middles", "links.middles".into())).collect::<Result<_, _>>()?,
-            proximals: lsec.proximals.iter().map(|t| link(t, &ls, "proximals", "links.proximals".into())).collect::<Result<_, _>>()?,
+            tips: lsec
+                .tips
+                .iter()
+                .map(|t| link(t, &ls, "tips", "links.tips".into()))
+                .collect::<Result<_, _>>()?,
+            middles: lsec
+                .middles
+                .iter()
+                .map(|t| link(t, &ls, "middles", "links.middles".into()))
+                .collect::<Result<_, _>>()?,
+            proximals: lsec
+                .proximals
+                .iter()
+                .map(|t| link(t, &ls, "proximals", "links.proximals".into()))
+                .collect::<Result<_, _>>()?,
         };
         if named.tips.is_empty() {
-            return Err(self.at(&ls, "tips", "links.tips".into(), "at least one fingertip link is needed"));
+            return Err(self.at(
+                &ls,
+                "tips",
+                "links.tips".into(),
+                "at least one fingertip link is needed",
+            ));
         }
 
         let mut capsules = Vec::new();
@@ -618,10 +822,24 @@ impl<'a> Builder<'a> {
             let span = c.span();
             let c = c.get_ref();
             let l = link(&c.link, &span, "link", "capsule.link".into())?;
-            if !(c.radius.is_finite() && c.radius > 0.0) || !c.a.iter().chain(c.b.iter()).all(|v| v.is_finite()) {
-                return Err(self.at(&span, "radius", "capsule.radius".into(), "capsule needs finite end points and a positive radius"));
+            if !(c.radius.is_finite()
+                && c.radius > 0.0
+                && c.a.iter().chain(c.b.iter()).all(|v| v.is_finite()))
+            {
+                return Err(self.at(
+                    &span,
+                    "radius",
+                    "capsule.radius".into(),
+                    "capsule needs finite end points and a positive radius",
+                ));
             }
-            capsules.push(Capsule { link: l, a: c.a, b: c.b, radius: c.radius, group: c.group.clone() });
+            capsules.push(Capsule {
+                link: l,
+                a: c.a,
+                b: c.b,
+                radius: c.radius,
+                group: c.group.clone(),
+            });
         }
 
         let rs = file.retarget.span();
@@ -630,18 +848,42 @@ impl<'a> Builder<'a> {
             if v.is_finite() && v > 0.0 {
                 Ok(v)
             } else {
-                Err(self.at(&rs, key, format!("retarget.{key}"), format!("must be a positive number (got {v})")))
+                Err(self.at(
+                    &rs,
+                    key,
+                    format!("retarget.{key}"),
+                    format!("must be a positive number (got {v})"),
+                ))
             }
         };
         let scaling = positive(r.scaling, "scaling")?;
         let huber_delta = positive(r.huber_delta, "huber_delta")?;
         if !(r.smoothness.is_finite() && r.smoothness >= 0.0) {
-            return Err(self.at(&rs, "smoothness", "retarget.smoothness".into(), "must be finite and ≥ 0"));
+            return Err(self.at(
+                &rs,
+                "smoothness",
+                "retarget.smoothness".into(),
+                "must be finite and ≥ 0",
+            ));
         }
         let low_pass = match (r.low_pass_alpha, r.low_pass_cutoff_hz) {
-            (Some(_), Some(_)) => return Err(self.at(&rs, "low_pass_cutoff_hz", "retarget.low_pass_cutoff_hz".into(), "give low_pass_alpha or low_pass_cutoff_hz, not both")),
+            (Some(_), Some(_)) => {
+                return Err(self.at(
+                    &rs,
+                    "low_pass_cutoff_hz",
+                    "retarget.low_pass_cutoff_hz".into(),
+                    "give low_pass_alpha or low_pass_cutoff_hz, not both",
+                ));
+            }
             (Some(a), None) if a > 0.0 && a <= 1.0 => LowPassSetting::Alpha(a),
-            (Some(a), None) => return Err(self.at(&rs, "low_pass_alpha", "retarget.low_pass_alpha".into(), format!("must be in (0, 1] (got {a})"))),
+            (Some(a), None) => {
+                return Err(self.at(
+                    &rs,
+                    "low_pass_alpha",
+                    "retarget.low_pass_alpha".into(),
+                    format!("must be in (0, 1] (got {a})"),
+                ));
+            }
             (None, Some(f)) => LowPassSetting::CutoffHz(positive(f, "low_pass_cutoff_hz")?),
             (None, None) => LowPassSetting::Off,
         };
@@ -649,20 +891,38 @@ impl<'a> Builder<'a> {
             if i < 21 {
                 Ok(i)
             } else {
-                Err(self.at(&rs, key, format!("retarget.{key}"), format!("human landmark index {i} is out of 0..21")))
+                Err(self.at(
+                    &rs,
+                    key,
+                    format!("retarget.{key}"),
+                    format!("human landmark index {i} is out of 0..21"),
+                ))
             }
         };
         let mut vector = Vec::new();
         for p in &r.vector.pairs {
             vector.push(VectorPair {
-                origin: link(&p.origin, &rs, "origin", "retarget.vector.pairs.origin".into())?,
+                origin: link(
+                    &p.origin,
+                    &rs,
+                    "origin",
+                    "retarget.vector.pairs.origin".into(),
+                )?,
                 task: link(&p.task, &rs, "task", "retarget.vector.pairs.task".into())?,
-                human: [human_idx(p.human[0], "vector.pairs.human")?, human_idx(p.human[1], "vector.pairs.human")?],
+                human: [
+                    human_idx(p.human[0], "vector.pairs.human")?,
+                    human_idx(p.human[1], "vector.pairs.human")?,
+                ],
                 weight: positive(p.weight, "vector.pairs.weight")?,
             });
         }
         if vector.is_empty() {
-            return Err(self.at(&rs, "pairs", "retarget.vector.pairs".into(), "at least one vector pair is needed"));
+            return Err(self.at(
+                &rs,
+                "pairs",
+                "retarget.vector.pairs".into(),
+                "at least one vector pair is needed",
+            ));
         }
         let d = &r.dexpilot;
         let dexpilot = DexPilotSettings {
@@ -674,13 +934,23 @@ impl<'a> Builder<'a> {
             huber_delta: positive(d.huber_delta, "dexpilot.huber_delta")?,
         };
         if dexpilot.escape_dist < dexpilot.project_dist {
-            return Err(self.at(&rs, "escape_dist", "retarget.dexpilot.escape_dist".into(), "escape_dist must be ≥ project_dist (hysteresis)"));
+            return Err(self.at(
+                &rs,
+                "escape_dist",
+                "retarget.dexpilot.escape_dist".into(),
+                "escape_dist must be ≥ project_dist (hysteresis)",
+            ));
         }
         let p = &r.position;
         let mut targets = Vec::new();
         for t in &p.targets {
             targets.push(PositionTarget {
-                link: link(&t.link, &rs, "link", "retarget.position.targets.link".into())?,
+                link: link(
+                    &t.link,
+                    &rs,
+                    "link",
+                    "retarget.position.targets.link".into(),
+                )?,
                 human: human_idx(t.human, "position.targets.human")?,
                 weight: positive(t.weight, "position.targets.weight")?,
             });
@@ -688,9 +958,17 @@ impl<'a> Builder<'a> {
         let mut directions = Vec::new();
         for t in &p.directions {
             directions.push(DirectionTarget {
-                from: link(&t.from, &rs, "from", "retarget.position.directions.from".into())?,
+                from: link(
+                    &t.from,
+                    &rs,
+                    "from",
+                    "retarget.position.directions.from".into(),
+                )?,
                 to: link(&t.to, &rs, "to", "retarget.position.directions.to".into())?,
-                human: [human_idx(t.human[0], "position.directions.human")?, human_idx(t.human[1], "position.directions.human")?],
+                human: [
+                    human_idx(t.human[0], "position.directions.human")?,
+                    human_idx(t.human[1], "position.directions.human")?,
+                ],
                 weight: positive(t.weight, "position.directions.weight")?,
             });
         }
@@ -701,23 +979,50 @@ impl<'a> Builder<'a> {
             collision_weight: if p.collision_weight.is_finite() && p.collision_weight >= 0.0 {
                 p.collision_weight
             } else {
-                return Err(self.at(&rs, "collision_weight", "retarget.position.collision_weight".into(), "must be finite and ≥ 0"));
+                return Err(self.at(
+                    &rs,
+                    "collision_weight",
+                    "retarget.position.collision_weight".into(),
+                    "must be finite and ≥ 0",
+                ));
             },
             scaling: positive(p.scaling.unwrap_or(scaling), "position.scaling")?,
         };
         if position.targets.is_empty() {
-            return Err(self.at(&rs, "targets", "retarget.position.targets".into(), "at least one position target is needed"));
+            return Err(self.at(
+                &rs,
+                "targets",
+                "retarget.position.targets".into(),
+                "at least one position target is needed",
+            ));
         }
 
         let mut actuators = Vec::new();
         for a in &file.actuators {
             let span = a.span();
             let a = a.get_ref();
-            let dof = dof_of(&a.joint).ok_or_else(|| self.at(&span, "joint", format!("actuator[{}].joint", a.name), format!("{:?} is not an independent joint", a.joint)))?;
+            let dof = dof_of(&a.joint).ok_or_else(|| {
+                self.at(
+                    &span,
+                    "joint",
+                    format!("actuator[{}].joint", a.name),
+                    format!("{:?} is not an independent joint", a.joint),
+                )
+            })?;
             if !(a.open.is_finite() && a.closed.is_finite()) || a.open == a.closed {
-                return Err(self.at(&span, "open", format!("actuator[{}].open", a.name), "open and closed angles must be finite and differ"));
+                return Err(self.at(
+                    &span,
+                    "open",
+                    format!("actuator[{}].open", a.name),
+                    "open and closed angles must be finite and differ",
+                ));
             }
-            actuators.push(Actuator { name: a.name.clone(), dof, open: a.open, closed: a.closed });
+            actuators.push(Actuator {
+                name: a.name.clone(),
+                dof,
+                open: a.open,
+                closed: a.closed,
+            });
         }
         let mut from_shadow = Vec::new();
         for m in &file.from_shadow {
@@ -726,13 +1031,31 @@ impl<'a> Builder<'a> {
             let actuator = actuators
                 .iter()
                 .position(|a| a.name == m.actuator)
-                .ok_or_else(|| self.at(&span, "actuator", "from_shadow.actuator".into(), format!("no actuator named {:?}", m.actuator)))?;
-            if m.source_range[0] == m.source_range[1] || !m.source_range.iter().all(|v| v.is_finite()) {
-                return Err(self.at(&span, "source_range", "from_shadow.source_range".into(), "range ends must be finite and differ"));
+                .ok_or_else(|| {
+                    self.at(
+                        &span,
+                        "actuator",
+                        "from_shadow.actuator".into(),
+                        format!("no actuator named {:?}", m.actuator),
+                    )
+                })?;
+            if m.source_range[0] == m.source_range[1]
+                || !m.source_range.iter().all(|v| v.is_finite())
+            {
+                return Err(self.at(
+                    &span,
+                    "source_range",
+                    "from_shadow.source_range".into(),
+                    "range ends must be finite and differ",
+                ));
             }
             from_shadow.push(ShadowSource {
                 actuator,
-                sources: m.sources.iter().map(|s| (s.joint.clone(), s.weight)).collect(),
+                sources: m
+                    .sources
+                    .iter()
+                    .map(|s| (s.joint.clone(), s.weight))
+                    .collect(),
                 source_range: m.source_range,
             });
         }
@@ -782,7 +1105,11 @@ fn clone_entry(e: &raw::JointEntry) -> raw::JointEntry {
         max_velocity: e.max_velocity,
         max_acceleration: e.max_acceleration,
         locked: e.locked,
-        mimic: e.mimic.as_ref().map(|m| raw::MimicEntry { joint: m.joint.clone(), multiplier: m.multiplier, offset: m.offset }),
+        mimic: e.mimic.as_ref().map(|m| raw::MimicEntry {
+            joint: m.joint.clone(),
+            multiplier: m.multiplier,
+            offset: m.offset,
+        }),
     }
 }
 
@@ -791,7 +1118,20 @@ fn overlay(base: &mut raw::JointEntry, o: raw::JointEntry) {
     macro_rules! take {
         ($($f:ident),*) => { $( if o.$f.is_some() { base.$f = o.$f; } )* };
     }
-    take!(parent, child, kind, xyz, rpy, axis, lower, upper, max_velocity, max_acceleration, locked, mimic);
+    take!(
+        parent,
+        child,
+        kind,
+        xyz,
+        rpy,
+        axis,
+        lower,
+        upper,
+        max_velocity,
+        max_acceleration,
+        locked,
+        mimic
+    );
 }
 
 /// Locate a spec by name in the given directories, or accept a path.
@@ -800,7 +1140,10 @@ pub fn resolve(name_or_path: &str, search: &[PathBuf]) -> Option<PathBuf> {
     if p.extension().is_some() || name_or_path.contains('/') {
         return p.exists().then(|| p.to_path_buf());
     }
-    search.iter().map(|d| d.join(format!("{name_or_path}.toml"))).find(|c| c.exists())
+    search
+        .iter()
+        .map(|d| d.join(format!("{name_or_path}.toml")))
+        .find(|c| c.exists())
 }
 
 #[cfg(test)]

@@ -72,8 +72,16 @@ fn parses_a_small_tree() {
     assert_eq!(s.dofs.len(), 2);
     assert_eq!(s.joints.len(), 4);
     assert_eq!(s.dof_names().collect::<Vec<_>>(), ["J1", "J2"]);
-    assert!(matches!(s.joints[2].drive, Drive::Mimic { dof: 1, multiplier, .. } if multiplier == 0.5));
-    assert_eq!(s.couplings, [DistalCoupling { distal: 1, middle: 0 }]);
+    assert!(
+        matches!(s.joints[2].drive, Drive::Mimic { dof: 1, multiplier, .. } if multiplier == 0.5)
+    );
+    assert_eq!(
+        s.couplings,
+        [DistalCoupling {
+            distal: 1,
+            middle: 0
+        }]
+    );
     assert_eq!(s.dofs[0].max_velocity, 3.0);
     assert_eq!(s.named.tips, [s.link_index("tip").unwrap()]);
 }
@@ -146,7 +154,12 @@ fn mimic_of_unknown_joint() {
 
 #[test]
 fn registers_round_trip() {
-    let a = Actuator { name: "index".into(), dof: 0, open: 0.0, closed: 1.47 };
+    let a = Actuator {
+        name: "index".into(),
+        dof: 0,
+        open: 0.0,
+        closed: 1.47,
+    };
     assert_eq!(a.register(0.0), 1000);
     assert_eq!(a.register(1.47), 0);
     assert_eq!(a.register(-3.0), 1000);
@@ -213,7 +226,11 @@ fn urdf_tree_with_overrides() {
     assert_eq!(s.dofs[0].upper, 1.2);
     assert_eq!(s.dofs[0].max_velocity, 2.0);
     assert_eq!(s.joints[0].name, "J1");
-    std::fs::write(dir.join("toy.urdf"), URDF.replace("xyz=\"0 0 0.05\"", "xyz=\"0 0\"")).unwrap();
+    std::fs::write(
+        dir.join("toy.urdf"),
+        URDF.replace("xyz=\"0 0 0.05\"", "xyz=\"0 0\""),
+    )
+    .unwrap();
     let e = HandSpec::load(dir.join("toy.toml")).unwrap_err();
     assert!(e.file.ends_with("toy.urdf"), "{e}");
     assert_eq!(e.line, Some(6), "{e}");

@@ -41,7 +41,11 @@ impl UrdfJoint {
             max_velocity: self.velocity.filter(|v| *v > 0.0),
             max_acceleration: None,
             locked: None,
-            mimic: self.mimic.map(|(joint, multiplier, offset)| MimicEntry { joint, multiplier, offset }),
+            mimic: self.mimic.map(|(joint, multiplier, offset)| MimicEntry {
+                joint,
+                multiplier,
+                offset,
+            }),
         }
     }
 }
@@ -54,35 +58,98 @@ pub fn load(path: &Path) -> Result<Vec<UrdfJoint>, SpecError> {
         field: field.to_string(),
         message,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| err(None, "", format!("cannot read URDF: {e}")))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| err(None, "", format!("cannot read URDF: {e}")))?;
     parse(&text).map_err(|(line, field, message)| err(line, &field, message))
 }
 
 type ParseError = (Option<usize>, String, String);
 
 pub(crate) fn parse(text: &str) -> Result<Vec<UrdfJoint>, ParseError> {
-    let doc = roxmltree::Document::parse(text).map_err(|e| (Some(e.pos().row as usize), String::new(), format!("malformed XML: {e}")))?;
+    let doc = roxmltree::Document::parse(text).map_err(|e| {
+        (
+            Some(e.pos().row as usize),
+            String::new(),
+            format!("malformed XML: {e}"),
+        )
+    })?;
     let root = doc.root_element();
     if root.tag_name().name() != "robot" {
-        return Err((Some(1), String::new(), "the root element must be <robot>".into()));
+        return Err((
+            Some(1),
+            String::new(),
+            "the root element must be <robot>".into(),
+        ));
     }
     let line = |n: roxmltree::Node| doc.text_pos_at(n.range().start).row as usize;
     let mut joints = Vec::new();
     for j in root.children().filter(|n| n.has_tag_name("joint")) {
-        let name = j.attribute("name").ok_or((Some(line(j)), "joint.name".into(), "joint without a name".into()))?.to_string();
+        let name = j
+            .attribute("name")
+            .ok_or((
+                Some(line(j)),
+                "joint.name".into(),
+                "joint without a name".into(),
+            ))?
+            .to_string();
         let field = |k: &str| format!("joint[{name}].{k}");
         let kind = j.attribute("type").unwrap_or("").to_string();
         match kind.as_str() {
             "revolute" | "continuous" | "fixed" => {}
-            other => return Err((Some(line(j)), field("type"), format!("unsupported joint type {other:?} (revolute, continuous or fixed)"))),
+            other => {
+                return Err((
+                    Some(line(j)),
+                    field("type"),
+                    format!("unsupported joint type {other:?} (revolute, continuous or fixed)"),
+                ));
+            }
         }
-        let child_attr = |tag: &str, attr: &str| j.children().find(|c| c.has_tag_name(tag)).and_then(|c| c.attribute(attr).map(|a| (a, c)));
-        let parent = child_attr("parent", "link").ok_or((Some(line(j)), field("parent"), "missing <parent link=...>".into()))?.0.to_string();
-        let child = child_attr("child", "link").ok_or((Some(line(j)), field("child"), "missing <child link=...>".into()))?.0.to_string();
-        let vec3 = |s: Option<(&str, roxmltree::Node)>, key: &str, default: [f64; 3]| -> Result<[f64; 3], ParseError> {
-            let Some((s, node)) = s else { return Ok(default) };
-            let v: Vec<f64> = s.split_whitespace().map(str::parse).collect::<Result<_, _>>().map_err(|_| (Some(line(node)), field(key), format!("expected three numbers, got {s:?}")))?;
-            <[f64; 3]>::try_from(v).map_err(|_| (Some(line(node)), field(key), format!("expected three numbers, got {s:?}")))
+        let child_attr = |tag: &str, attr: &str| {
+            j.children()
+                .find(|c| c.has_tag_name(tag))
+                .and_then(|c| c.attribute(attr).map(|a| (a, c)))
+        };
+        let parent = child_attr("parent", "link")
+            .ok_or((
+                Some(line(j)),
+                field("parent"),
+                "missing <parent link=...>".into(),
+            ))?
+            .0
+            .to_string();
+        let child = child_attr("child", "link")
+            .ok_or((
+                Some(line(j)),
+                field("child"),
+                "missing <child link=...>".into(),
+            ))?
+            .0
+            .to_string();
+        let vec3 = |s: Option<(&str, roxmltree::Node)>,
+                    key: &str,
+                    default: [f64; 3]|
+         -> Result<[f64; 3], ParseError> {
+            let Some((s, node)) = s else {
+                return Ok(default);
+            };
+            let v: Vec<f64> = s
+                .split_whitespace()
+                .map(str::parse)
+                .collect::<Result<_, _>>()
+                .map_err(|_| {
+                    (
+                        Some(line(node)),
+                        field(key),
+                        format!("expected three numbers, got {s:?}"),
+                    )
+                })?;
+            <[f64; 3]>::try_from(v).map_err(|_| {
+                (
+                    Some(line(node)),
+                    field(key),
+                    format!("expected three numbers, got {s:?}"),
+                )
+            })
         };
         let xyz = vec3(child_attr("origin", "xyz"), "origin.xyz", [0.0; 3])?;
         let rpy = vec3(child_attr("origin", "rpy"), "origin.rpy", [0.0; 3])?;
@@ -90,7 +157,13 @@ pub(crate) fn parse(text: &str) -> Result<Vec<UrdfJoint>, ParseError> {
         let num = |key: &str| -> Result<Option<f64>, ParseError> {
             match child_attr("limit", key) {
                 None => Ok(None),
-                Some((s, node)) => s.trim().parse().map(Some).map_err(|_| (Some(line(node)), field(&format!("limit.{key}")), format!("not a number: {s:?}"))),
+                Some((s, node)) => s.trim().parse().map(Some).map_err(|_| {
+                    (
+                        Some(line(node)),
+                        field(&format!("limit.{key}")),
+                        format!("not a number: {s:?}"),
+                    )
+                }),
             }
         };
         let (mut lower, mut upper) = (num("lower")?, num("upper")?);
@@ -101,15 +174,39 @@ pub(crate) fn parse(text: &str) -> Result<Vec<UrdfJoint>, ParseError> {
         let mimic = match j.children().find(|c| c.has_tag_name("mimic")) {
             None => None,
             Some(m) => {
-                let src = m.attribute("joint").ok_or((Some(line(m)), field("mimic.joint"), "mimic without joint".into()))?;
+                let src = m.attribute("joint").ok_or((
+                    Some(line(m)),
+                    field("mimic.joint"),
+                    "mimic without joint".into(),
+                ))?;
                 let p = |k: &str, d: f64| -> Result<f64, ParseError> {
-                    m.attribute(k).map_or(Ok(d), |s| s.trim().parse().map_err(|_| (Some(line(m)), field(&format!("mimic.{k}")), format!("not a number: {s:?}"))))
+                    m.attribute(k).map_or(Ok(d), |s| {
+                        s.trim().parse().map_err(|_| {
+                            (
+                                Some(line(m)),
+                                field(&format!("mimic.{k}")),
+                                format!("not a number: {s:?}"),
+                            )
+                        })
+                    })
                 };
                 Some((src.to_string(), p("multiplier", 1.0)?, p("offset", 0.0)?))
             }
         };
         let velocity = num("velocity")?;
-        joints.push(UrdfJoint { name, kind, parent, child, xyz, rpy, axis, lower, upper, velocity, mimic });
+        joints.push(UrdfJoint {
+            name,
+            kind,
+            parent,
+            child,
+            xyz,
+            rpy,
+            axis,
+            lower,
+            upper,
+            velocity,
+            mimic,
+        });
     }
     Ok(joints)
 }

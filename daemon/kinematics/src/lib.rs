@@ -93,18 +93,41 @@ impl Kinematics {
         }
         let mut ancestors = vec![Vec::new(); n];
         for &l in &order {
-            let mut list = if l == spec.base_link { Vec::new() } else { ancestors[links[l].parent].clone() };
+            let mut list = if l == spec.base_link {
+                Vec::new()
+            } else {
+                ancestors[links[l].parent].clone()
+            };
             if let Some((_, drive)) = links[l].joint {
                 match drive {
-                    Drive::Dof(dof) => list.push(Ancestor { link: l, dof, multiplier: 1.0 }),
-                    Drive::Mimic { dof, multiplier, .. } => list.push(Ancestor { link: l, dof, multiplier }),
+                    Drive::Dof(dof) => list.push(Ancestor {
+                        link: l,
+                        dof,
+                        multiplier: 1.0,
+                    }),
+                    Drive::Mimic {
+                        dof, multiplier, ..
+                    } => list.push(Ancestor {
+                        link: l,
+                        dof,
+                        multiplier,
+                    }),
                     Drive::None => {}
                 }
             }
             ancestors[l] = list;
         }
-        let masks = ancestors.iter().map(|a| a.iter().fold(0u64, |m, x| m | (1 << x.dof))).collect();
-        Self { links, order, ancestors, masks, n_dof: spec.dofs.len() }
+        let masks = ancestors
+            .iter()
+            .map(|a| a.iter().fold(0u64, |m, x| m | (1 << x.dof)))
+            .collect();
+        Self {
+            links,
+            order,
+            ancestors,
+            masks,
+            n_dof: spec.dofs.len(),
+        }
     }
 
     pub fn dof_count(&self) -> usize {
@@ -117,14 +140,22 @@ impl Kinematics {
 
     pub fn frames(&self) -> Frames {
         let n = self.links.len();
-        Frames { rot: vec![DMat3::IDENTITY; n], pos: vec![DVec3::ZERO; n], axis: vec![DVec3::ZERO; n] }
+        Frames {
+            rot: vec![DMat3::IDENTITY; n],
+            pos: vec![DVec3::ZERO; n],
+            axis: vec![DVec3::ZERO; n],
+        }
     }
 
     /// Joint angle of a link's joint for DoF values `q`.
     fn angle(drive: Drive, q: &[f64]) -> f64 {
         match drive {
             Drive::Dof(d) => q[d],
-            Drive::Mimic { dof, multiplier, offset } => multiplier * q[dof] + offset,
+            Drive::Mimic {
+                dof,
+                multiplier,
+                offset,
+            } => multiplier * q[dof] + offset,
             Drive::None => 0.0,
         }
     }
@@ -168,7 +199,14 @@ impl Kinematics {
 
     /// `out[d] += scale · ∂p/∂q_d`, the accumulating form used to build
     /// differences of points without temporaries.
-    pub fn add_point_jacobian(&self, frames: &Frames, link: usize, p: DVec3, scale: f64, out: &mut [DVec3]) {
+    pub fn add_point_jacobian(
+        &self,
+        frames: &Frames,
+        link: usize,
+        p: DVec3,
+        scale: f64,
+        out: &mut [DVec3],
+    ) {
         for a in &self.ancestors[link] {
             let w = frames.axis[a.link];
             out[a.dof] += (scale * a.multiplier) * w.cross(p - frames.pos[a.link]);

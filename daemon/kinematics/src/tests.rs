@@ -88,7 +88,12 @@ fn forward_matches_closed_form() {
     let (s, k) = finger();
     let tip = s.link_index("tip").unwrap();
     let mut f = k.frames();
-    for q in [[0.0, 0.0, 0.0], [0.4, 1.2, 0.7], [-0.9, -0.5, 1.9], [0.1, 2.0, 0.0]] {
+    for q in [
+        [0.0, 0.0, 0.0],
+        [0.4, 1.2, 0.7],
+        [-0.9, -0.5, 1.9],
+        [0.1, 2.0, 0.0],
+    ] {
         k.forward(&q, &mut f);
         let d = (f.position(tip) - tip_closed_form(&q)).length();
         assert!(d < 1e-12, "q={q:?} err={d}");

@@ -180,7 +180,6 @@ impl FromStr for Side {
 
 /// MediaPipe Hands landmark names; the discriminant is the canonical index.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-#[allow(missing_docs)]
 pub enum Landmark {
     Wrist = 0,
     ThumbCmc,

@@ -327,13 +327,11 @@ fn canonical21_passes_through() {
 
 /// XR wrist quaternion written from the spec's words for the table hand:
 /// +Y dorsal (world up), +Z towards the wrist (world −y), X = Y × Z.
-fn table_xr_wrist(side: Side) -> [f64; 4] {
+fn table_xr_wrist() -> [f64; 4] {
     let y = DVec3::Z;
     let z = DVec3::NEG_Y;
     let x = y.cross(z);
-    let q = DQuat::from_mat3(&DMat3::from_cols(x, y, z));
-    let _ = side; // both sides share the XR joint convention
-    q.to_array()
+    DQuat::from_mat3(&DMat3::from_cols(x, y, z)).to_array()
 }
 
 #[test]
@@ -352,7 +350,8 @@ fn tracker_convention_matches_palm_fit_on_explicit_hands() {
             webxr[base] = webxr[base + 1];
         }
         let mut orientations = vec![[0.0, 0.0, 0.0, 1.0]; 25];
-        orientations[0] = table_xr_wrist(side);
+        // Both sides share the XR joint convention, so one quaternion serves.
+        orientations[0] = table_xr_wrist();
         let tracker = canonicalize(
             LandmarkFormat::WebXr25,
             side,
@@ -462,8 +461,8 @@ fn xr_joint_orientations_follow_bones() {
             let mut chains = vec![(2usize, 5usize)];
             chains.extend([6, 11, 16, 21].map(|b| (b, b + 4)));
             for (first, tip) in chains {
-                for joint in first..tip {
-                    let r = DMat3::from_quat(DQuat::from_array(orientations[joint]));
+                for (joint, q) in orientations.iter().enumerate().take(tip).skip(first) {
+                    let r = DMat3::from_quat(DQuat::from_array(*q));
                     let bone = (p(joint + 1) - p(joint)).normalize();
                     assert!((-r.z_axis - bone).length() < 1e-9, "joint {joint}");
                 }

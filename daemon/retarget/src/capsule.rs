@@ -26,7 +26,11 @@ pub(crate) fn closest_points(p1: DVec3, q1: DVec3, p2: DVec3, q2: DVec3) -> (DVe
         } else {
             let b = d1.dot(d2);
             let denom = a * e - b * b;
-            let s0 = if denom > EPS { ((b * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
+            let s0 = if denom > EPS {
+                ((b * f - c * e) / denom).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             let t0 = (b * s0 + f) / e;
             if t0 < 0.0 {
                 t = 0.0;
@@ -63,11 +67,36 @@ mod tests {
     #[test]
     fn matches_brute_force() {
         let cases = [
-            (DVec3::ZERO, DVec3::X, DVec3::new(0.5, 1.0, -1.0), DVec3::new(0.5, 1.0, 1.0)),
-            (DVec3::ZERO, DVec3::X, DVec3::new(2.0, 0.0, 1.0), DVec3::new(3.0, 0.0, 2.0)),
-            (DVec3::ZERO, DVec3::X, DVec3::new(0.0, 1.0, 0.0), DVec3::new(1.0, 1.0, 0.0)),
-            (DVec3::ZERO, DVec3::ZERO, DVec3::new(0.3, 1.0, 0.0), DVec3::new(1.0, -1.0, 0.0)),
-            (DVec3::new(0.1, 0.2, 0.3), DVec3::new(-0.4, 0.9, 0.1), DVec3::new(0.0, 0.5, 0.5), DVec3::new(0.2, 0.1, -0.7)),
+            (
+                DVec3::ZERO,
+                DVec3::X,
+                DVec3::new(0.5, 1.0, -1.0),
+                DVec3::new(0.5, 1.0, 1.0),
+            ),
+            (
+                DVec3::ZERO,
+                DVec3::X,
+                DVec3::new(2.0, 0.0, 1.0),
+                DVec3::new(3.0, 0.0, 2.0),
+            ),
+            (
+                DVec3::ZERO,
+                DVec3::X,
+                DVec3::new(0.0, 1.0, 0.0),
+                DVec3::new(1.0, 1.0, 0.0),
+            ),
+            (
+                DVec3::ZERO,
+                DVec3::ZERO,
+                DVec3::new(0.3, 1.0, 0.0),
+                DVec3::new(1.0, -1.0, 0.0),
+            ),
+            (
+                DVec3::new(0.1, 0.2, 0.3),
+                DVec3::new(-0.4, 0.9, 0.1),
+                DVec3::new(0.0, 0.5, 0.5),
+                DVec3::new(0.2, 0.1, -0.7),
+            ),
         ];
         for (p1, q1, p2, q2) in cases {
             let (a, b) = closest_points(p1, q1, p2, q2);

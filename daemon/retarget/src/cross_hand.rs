@@ -13,7 +13,11 @@ pub enum CrossHandError {
     #[error("hand spec `{target}` has no [[from_shadow]] mapping")]
     NoMapping { target: String },
     #[error("`{target}` maps from Shadow joint `{joint}`, which `{shadow}` does not have")]
-    UnknownSource { target: String, shadow: String, joint: String },
+    UnknownSource {
+        target: String,
+        shadow: String,
+        joint: String,
+    },
     #[error("Shadow joint `{joint}` is not finite")]
     NonFinite { joint: String },
 }
@@ -42,7 +46,9 @@ pub struct ShadowMapping {
 impl ShadowMapping {
     pub fn new(shadow: &HandSpec, target: &HandSpec) -> Result<Self, CrossHandError> {
         if target.from_shadow.is_empty() {
-            return Err(CrossHandError::NoMapping { target: target.name.clone() });
+            return Err(CrossHandError::NoMapping {
+                target: target.name.clone(),
+            });
         }
         let mut entries = Vec::new();
         for m in &target.from_shadow {
@@ -50,22 +56,38 @@ impl ShadowMapping {
             let dof = &target.dofs[act.dof];
             let mut sources = Vec::new();
             for (name, w) in &m.sources {
-                let s = shadow.dof_index(name).ok_or_else(|| CrossHandError::UnknownSource {
-                    target: target.name.clone(),
-                    shadow: shadow.name.clone(),
-                    joint: name.clone(),
-                })?;
+                let s = shadow
+                    .dof_index(name)
+                    .ok_or_else(|| CrossHandError::UnknownSource {
+                        target: target.name.clone(),
+                        shadow: shadow.name.clone(),
+                        joint: name.clone(),
+                    })?;
                 sources.push((s, *w));
             }
-            entries.push(Entry { dof: act.dof, sources, range: m.source_range, open: act.open, closed: act.closed, lower: dof.lower, upper: dof.upper });
+            entries.push(Entry {
+                dof: act.dof,
+                sources,
+                range: m.source_range,
+                open: act.open,
+                closed: act.closed,
+                lower: dof.lower,
+                upper: dof.upper,
+            });
         }
-        Ok(Self { entries, shadow_names: shadow.dofs.iter().map(|d| d.name.clone()).collect(), rest: target.rest_pose() })
+        Ok(Self {
+            entries,
+            shadow_names: shadow.dofs.iter().map(|d| d.name.clone()).collect(),
+            rest: target.rest_pose(),
+        })
     }
 
     /// Map Shadow DoFs to the target's DoFs (DoFs without a mapping stay at rest).
     pub fn map(&self, shadow_q: &[f64], out: &mut [f64]) -> Result<(), CrossHandError> {
         if let Some(i) = shadow_q.iter().position(|v| !v.is_finite()) {
-            return Err(CrossHandError::NonFinite { joint: self.shadow_names.get(i).cloned().unwrap_or_default() });
+            return Err(CrossHandError::NonFinite {
+                joint: self.shadow_names.get(i).cloned().unwrap_or_default(),
+            });
         }
         out.copy_from_slice(&self.rest[..out.len()]);
         for e in &self.entries {

@@ -15,6 +15,7 @@
 mod capsule;
 pub mod cross_hand;
 pub mod linear;
+pub mod pipeline;
 mod problem;
 mod solver;
 
@@ -23,6 +24,7 @@ use teleopd_hand_spec::{HandSpec, MAX_DOF};
 use teleopd_kinematics::{Kinematics, rpy_matrix};
 
 pub use linear::{LinearModel, LinearModelError};
+pub use pipeline::{FrameOutput, HandPipeline, PipelineError};
 pub use problem::Problem;
 pub use solver::{SolveReport, Solver, SolverSettings};
 
@@ -74,7 +76,11 @@ pub enum RetargetError {
     #[error("hand spec `{spec}` has {dofs} DoFs; at most {MAX_DOF} are supported")]
     TooManyDofs { spec: String, dofs: usize },
     #[error("hand spec `{spec}` lacks {what} needed by mode `{mode}`")]
-    SpecLacks { spec: String, mode: &'static str, what: &'static str },
+    SpecLacks {
+        spec: String,
+        mode: &'static str,
+        what: &'static str,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -91,7 +97,13 @@ pub struct RetargetConfig {
 
 impl RetargetConfig {
     pub fn new(mode: Mode) -> Self {
-        Self { mode, free_locked: false, smoothness: None, solver: SolverSettings::default(), cold_start_iterations: 200 }
+        Self {
+            mode,
+            free_locked: false,
+            smoothness: None,
+            solver: SolverSettings::default(),
+            cold_start_iterations: 200,
+        }
     }
 }
 
@@ -149,14 +161,23 @@ pub struct Retargeter {
 }
 
 impl Retargeter {
-    pub fn new(spec: &HandSpec, config: RetargetConfig, linear: Option<LinearModel>) -> Result<Self, RetargetError> {
+    pub fn new(
+        spec: &HandSpec,
+        config: RetargetConfig,
+        linear: Option<LinearModel>,
+    ) -> Result<Self, RetargetError> {
         let n_dof = spec.dofs.len();
         if n_dof > MAX_DOF {
-            return Err(RetargetError::TooManyDofs { spec: spec.name.clone(), dofs: n_dof });
+            return Err(RetargetError::TooManyDofs {
+                spec: spec.name.clone(),
+                dofs: n_dof,
+            });
         }
         let kin = Kinematics::new(spec);
         let r = &spec.retarget;
-        let active: Vec<usize> = (0..n_dof).filter(|&d| config.free_locked || spec.dofs[d].locked.is_none()).collect();
+        let active: Vec<usize> = (0..n_dof)
+            .filter(|&d| config.free_locked || spec.dofs[d].locked.is_none())
+            .collect();
         let smoothness = config.smoothness.unwrap_or(r.smoothness);
         let mut terms = Vec::new();
         let mut term_human = Vec::new();
@@ -168,7 +189,14 @@ impl Retargeter {
             let total: f64 = r.vector.iter().map(|p| p.weight).sum();
             for p in &r.vector {
                 let w = p.weight / (total * r.huber_delta);
-                terms.push(Term::new(TermKind::Vector { origin: p.origin, task: p.task }, w, r.huber_delta));
+                terms.push(Term::new(
+                    TermKind::Vector {
+                        origin: p.origin,
+                        task: p.task,
+                    },
+                    w,
+                    r.huber_delta,
+                ));
                 term_human.push(p.human);
             }
         };
@@ -179,7 +207,11 @@ impl Retargeter {
                 scaling = d.scaling;
                 let tips = &spec.named.tips;
                 if tips.len() < 2 || tips.len() > 5 {
-                    return Err(RetargetError::SpecLacks { spec: spec.name.clone(), mode: "dexpilot", what: "2 to 5 fingertip links (thumb first)" });
+                    return Err(RetargetError::SpecLacks {
+                        spec: spec.name.clone(),
+                        mode: "dexpilot",
+                        what: "2 to 5 fingertip links (thumb first)",
+                    });
                 }
                 let mut pairs = Vec::new();
                 for i in 0..tips.len() {
@@ -190,29 +222,62 @@ impl Retargeter {
                 let tip_landmarks: Vec<usize> = TIPS[..tips.len()].to_vec();
                 let n = (pairs.len() + tips.len()) as f64;
                 for p in &pairs {
-                    terms.push(Term::new(TermKind::Vector { origin: tips[p.i], task: tips[p.j] }, 1.0 / n, d.huber_delta));
+                    terms.push(Term::new(
+                        TermKind::Vector {
+                            origin: tips[p.i],
+                            task: tips[p.j],
+                        },
+                        1.0 / n,
+                        d.huber_delta,
+                    ));
                     term_human.push([tip_landmarks[p.i], tip_landmarks[p.j]]);
                 }
                 for (k, &tip) in tips.iter().enumerate() {
-                    terms.push(Term::new(TermKind::Vector { origin: spec.named.palm, task: tip }, 1.0 / n, d.huber_delta));
+                    terms.push(Term::new(
+                        TermKind::Vector {
+                            origin: spec.named.palm,
+                            task: tip,
+                        },
+                        1.0 / n,
+                        d.huber_delta,
+                    ));
                     term_human.push([WRIST, tip_landmarks[k]]);
                 }
-                dexpilot = Some(DexPilotState { pairs, projected: [false; 16], tip_landmarks, settings: d });
+                dexpilot = Some(DexPilotState {
+                    pairs,
+                    projected: [false; 16],
+                    tip_landmarks,
+                    settings: d,
+                });
             }
             Mode::Position => {
                 let p = &r.position;
                 scaling = p.scaling;
                 let n = (p.targets.len() + p.directions.len()) as f64;
                 for t in &p.targets {
-                    terms.push(Term::new(TermKind::Position { link: t.link }, t.weight / (n * r.huber_delta), r.huber_delta));
+                    terms.push(Term::new(
+                        TermKind::Position { link: t.link },
+                        t.weight / (n * r.huber_delta),
+                        r.huber_delta,
+                    ));
                     term_human.push([WRIST, t.human]);
                 }
                 for t in &p.directions {
-                    terms.push(Term::new(TermKind::Direction { from: t.from, to: t.to }, t.weight / (n * r.huber_delta), r.huber_delta));
+                    terms.push(Term::new(
+                        TermKind::Direction {
+                            from: t.from,
+                            to: t.to,
+                        },
+                        t.weight / (n * r.huber_delta),
+                        r.huber_delta,
+                    ));
                     term_human.push(t.human);
                 }
                 if p.collision_weight > 0.0 && !spec.capsules.is_empty() {
-                    collision = Some(Collision::from_spec(spec, p.collision_weight / r.huber_delta));
+                    collision = Some(Collision::from_spec(
+                        spec,
+                        p.collision_weight / r.huber_delta,
+                    ));
                 }
             }
         }
@@ -227,7 +292,10 @@ impl Retargeter {
         let problem = Problem::new(spec, kin, active, terms, collision, smoothness);
         let mut start = [0.0; MAX_DOF];
         for (i, d) in spec.dofs.iter().enumerate() {
-            start[i] = d.locked.filter(|_| !config.free_locked).unwrap_or(0.5 * (d.lower + d.upper));
+            start[i] = d
+                .locked
+                .filter(|_| !config.free_locked)
+                .unwrap_or(0.5 * (d.lower + d.upper));
             if config.free_locked && d.locked.is_some() {
                 start[i] = d.locked.unwrap_or(0.0);
             }
@@ -239,7 +307,9 @@ impl Retargeter {
             problem,
             solver: Solver::new(config.solver),
             settings: config.solver,
-            cold_iterations: config.cold_start_iterations.max(config.solver.max_iterations),
+            cold_iterations: config
+                .cold_start_iterations
+                .max(config.solver.max_iterations),
             q: start,
             start,
             n_dof,
@@ -310,7 +380,8 @@ impl Retargeter {
                     let t = &mut self.problem.terms[k];
                     match t.kind {
                         TermKind::Position { .. } => {
-                            t.target = self.human_wrist + self.scaling * (self.human_rot * points[h[1]]);
+                            t.target =
+                                self.human_wrist + self.scaling * (self.human_rot * points[h[1]]);
                         }
                         _ => {
                             let v = self.human_rot * (points[h[1]] - points[h[0]]);
@@ -330,11 +401,14 @@ impl Retargeter {
     /// weight until it opens beyond `escape_dist`; a finger–finger pair is projected (η₂) only
     /// while both fingers pinch the thumb and are themselves close.
     fn set_dexpilot_targets(&mut self, points: &[DVec3; LANDMARKS]) {
-        let Some(d) = self.dexpilot.as_mut() else { return };
+        let Some(d) = self.dexpilot.as_mut() else {
+            return;
+        };
         let s = &d.settings;
         let n_pairs = d.pairs.len();
         let n_terms = (n_pairs + d.tip_landmarks.len()) as f64;
-        let thumb_pair = |d: &DexPilotState, f: usize| d.pairs.iter().position(|p| p.i == 0 && p.j == f);
+        let thumb_pair =
+            |d: &DexPilotState, f: usize| d.pairs.iter().position(|p| p.i == 0 && p.j == f);
         let mut dist = [0.0; 16];
         for (k, p) in d.pairs.iter().enumerate() {
             dist[k] = (points[d.tip_landmarks[p.j]] - points[d.tip_landmarks[p.i]]).length();
@@ -383,7 +457,10 @@ impl Retargeter {
         self.set_targets(points);
         let n = self.n_dof;
         let (iterations, cost, converged) = if self.mode == Mode::Linear {
-            let model = self.linear.as_ref().ok_or(RetargetError::MissingLinearModel)?;
+            let model = self
+                .linear
+                .as_ref()
+                .ok_or(RetargetError::MissingLinearModel)?;
             model.predict(points, &mut self.q[..n]);
             for d in 0..n {
                 if !self.problem.active().contains(&d) {
@@ -412,7 +489,13 @@ impl Retargeter {
         };
         self.warm = true;
         let residual_mm = self.residual_mm();
-        Ok(Solution { q: &self.q[..n], iterations, cost, converged, residual_mm })
+        Ok(Solution {
+            q: &self.q[..n],
+            iterations,
+            cost,
+            converged,
+            residual_mm,
+        })
     }
 
     /// Mean residual norm (mm) of the primary terms at the current solution.

@@ -24,15 +24,29 @@ pub const FEATURES: usize = 74;
 #[derive(Debug, thiserror::Error)]
 pub enum LinearModelError {
     #[error("cannot read {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: not a linear model file: {source}")]
-    Parse { path: String, source: serde_json::Error },
+    Parse {
+        path: String,
+        source: serde_json::Error,
+    },
     #[error("feature set {found:?} is not supported (expected {FEATURE_SET:?})")]
     FeatureSet { found: String },
     #[error("field `{field}`: expected {expected} values, found {found}")]
-    Shape { field: &'static str, expected: usize, found: usize },
+    Shape {
+        field: &'static str,
+        expected: usize,
+        found: usize,
+    },
     #[error("model was fitted for hand `{model}` with joints {model_dofs:?}, not for `{spec}`")]
-    HandMismatch { model: String, spec: String, model_dofs: Vec<String> },
+    HandMismatch {
+        model: String,
+        spec: String,
+        model_dofs: Vec<String>,
+    },
     #[error("field `{field}` holds a non-finite number")]
     NonFinite { field: &'static str },
     #[error("calibration needs at least {needed} frames, got {got}")]
@@ -63,7 +77,13 @@ pub struct LinearModel {
 }
 
 /// Bone chains in MediaPipe order: thumb 1→4, then each finger MCP→tip.
-const CHAINS: [[usize; 5]; 5] = [[0, 1, 2, 3, 4], [0, 5, 6, 7, 8], [0, 9, 10, 11, 12], [0, 13, 14, 15, 16], [0, 17, 18, 19, 20]];
+const CHAINS: [[usize; 5]; 5] = [
+    [0, 1, 2, 3, 4],
+    [0, 5, 6, 7, 8],
+    [0, 9, 10, 11, 12],
+    [0, 13, 14, 15, 16],
+    [0, 17, 18, 19, 20],
+];
 
 fn unit(v: DVec3) -> DVec3 {
     let l = v.length();
@@ -76,14 +96,24 @@ fn angle(a: DVec3, b: DVec3) -> f64 {
 
 /// φ(landmarks) for a canonical hand (wrist frame: x radial/ulnar, y dorsal, z distal).
 pub fn features(p: &[DVec3; LANDMARKS], out: &mut [f64; FEATURES]) {
-    let scale = ([5, 9, 13, 17].iter().map(|&i| (p[i] - p[0]).length()).sum::<f64>() / 4.0).max(1e-6);
+    let scale = ([5, 9, 13, 17]
+        .iter()
+        .map(|&i| (p[i] - p[0]).length())
+        .sum::<f64>()
+        / 4.0)
+        .max(1e-6);
     let mut k = 0;
     let mut push = |v: f64, k: &mut usize| {
         out[*k] = v;
         *k += 1;
     };
     for (f, c) in CHAINS.iter().enumerate() {
-        let bones = [unit(p[c[1]] - p[c[0]]), unit(p[c[2]] - p[c[1]]), unit(p[c[3]] - p[c[2]]), unit(p[c[4]] - p[c[3]])];
+        let bones = [
+            unit(p[c[1]] - p[c[0]]),
+            unit(p[c[2]] - p[c[1]]),
+            unit(p[c[3]] - p[c[2]]),
+            unit(p[c[4]] - p[c[3]]),
+        ];
         // Distal bone directions (the metacarpal only for the thumb, whose CMC moves).
         let first = if f == 0 { 0 } else { 1 };
         for b in &bones[first..] {
@@ -96,7 +126,10 @@ pub fn features(p: &[DVec3; LANDMARKS], out: &mut [f64; FEATURES]) {
         }
         if f > 0 {
             // Abduction: the proximal bone's in-palm (x–z) angle from its metacarpal.
-            let a = (bones[1].x.atan2(bones[1].z) - bones[0].x.atan2(bones[0].z) + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
+            let a = (bones[1].x.atan2(bones[1].z) - bones[0].x.atan2(bones[0].z)
+                + std::f64::consts::PI)
+                .rem_euclid(2.0 * std::f64::consts::PI)
+                - std::f64::consts::PI;
             push(a, &mut k);
         }
     }
@@ -111,7 +144,13 @@ pub fn features(p: &[DVec3; LANDMARKS], out: &mut [f64; FEATURES]) {
 
 impl LinearModel {
     /// Ridge fit of W, b to (hand, joints) pairs; `ridge` is relative to the frame count.
-    pub fn fit(spec: &HandSpec, hands: &[[DVec3; LANDMARKS]], labels: &[Vec<f64>], teacher: &str, ridge: f64) -> Result<Self, LinearModelError> {
+    pub fn fit(
+        spec: &HandSpec,
+        hands: &[[DVec3; LANDMARKS]],
+        labels: &[Vec<f64>],
+        teacher: &str,
+        ridge: f64,
+    ) -> Result<Self, LinearModelError> {
         let m = hands.len();
         if m < 20 {
             return Err(LinearModelError::TooFewFrames { needed: 20, got: m });
@@ -136,7 +175,10 @@ impl LinearModel {
         for s in &mut sd {
             *s = s.sqrt().max(1e-6);
         }
-        let z: Vec<Vec<f64>> = x.iter().map(|r| (0..FEATURES).map(|j| (r[j] - mean[j]) / sd[j]).collect()).collect();
+        let z: Vec<Vec<f64>> = x
+            .iter()
+            .map(|r| (0..FEATURES).map(|j| (r[j] - mean[j]) / sd[j]).collect())
+            .collect();
         // A = ZᵀZ + λ m I; solve A W_rowᵀ = Zᵀ (y − ȳ) per DoF.
         let mut a = vec![vec![0.0; FEATURES]; FEATURES];
         for r in &z {
@@ -178,7 +220,12 @@ impl LinearModel {
             feature_scale: sd,
             weights,
             bias,
-            fit: FitReport { frames: m, teacher: teacher.into(), ridge, rmse_rad: (sq / (m * n) as f64).sqrt() },
+            fit: FitReport {
+                frames: m,
+                teacher: teacher.into(),
+                ridge,
+                rmse_rad: (sq / (m * n) as f64).sqrt(),
+            },
         })
     }
 
@@ -190,29 +237,53 @@ impl LinearModel {
             phi[j] = (phi[j] - self.feature_mean[j]) / self.feature_scale[j];
         }
         for (d, qd) in q.iter_mut().enumerate().take(self.bias.len()) {
-            *qd = self.bias[d] + self.weights[d].iter().zip(&phi).map(|(w, z)| w * z).sum::<f64>();
+            *qd = self.bias[d]
+                + self.weights[d]
+                    .iter()
+                    .zip(&phi)
+                    .map(|(w, z)| w * z)
+                    .sum::<f64>();
         }
     }
 
     pub fn load(path: &Path) -> Result<Self, LinearModelError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| LinearModelError::Io { path: p.clone(), source })?;
-        let model: Self = serde_json::from_str(&text).map_err(|source| LinearModelError::Parse { path: p, source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| LinearModelError::Io {
+            path: p.clone(),
+            source,
+        })?;
+        let model: Self = serde_json::from_str(&text)
+            .map_err(|source| LinearModelError::Parse { path: p, source })?;
         model.validate()?;
         Ok(model)
     }
 
     pub fn save(&self, path: &Path) -> Result<(), LinearModelError> {
         let text = serde_json::to_string_pretty(self).expect("a model always serialises");
-        std::fs::write(path, text).map_err(|source| LinearModelError::Io { path: path.display().to_string(), source })
+        std::fs::write(path, text).map_err(|source| LinearModelError::Io {
+            path: path.display().to_string(),
+            source,
+        })
     }
 
     fn validate(&self) -> Result<(), LinearModelError> {
         if self.feature_set != FEATURE_SET {
-            return Err(LinearModelError::FeatureSet { found: self.feature_set.clone() });
+            return Err(LinearModelError::FeatureSet {
+                found: self.feature_set.clone(),
+            });
         }
         let n = self.dofs.len();
-        let shape = |field, expected, found| if expected == found { Ok(()) } else { Err(LinearModelError::Shape { field, expected, found }) };
+        let shape = |field, expected, found| {
+            if expected == found {
+                Ok(())
+            } else {
+                Err(LinearModelError::Shape {
+                    field,
+                    expected,
+                    found,
+                })
+            }
+        };
         shape("feature_mean", FEATURES, self.feature_mean.len())?;
         shape("feature_scale", FEATURES, self.feature_scale.len())?;
         shape("bias", n, self.bias.len())?;
@@ -220,14 +291,22 @@ impl LinearModel {
         for w in &self.weights {
             shape("weights[]", FEATURES, w.len())?;
         }
-        let finite = |field, v: &[f64]| if v.iter().all(|x| x.is_finite()) { Ok(()) } else { Err(LinearModelError::NonFinite { field }) };
+        let finite = |field, v: &[f64]| {
+            if v.iter().all(|x| x.is_finite()) {
+                Ok(())
+            } else {
+                Err(LinearModelError::NonFinite { field })
+            }
+        };
         finite("feature_mean", &self.feature_mean)?;
         finite("bias", &self.bias)?;
         for w in &self.weights {
             finite("weights", w)?;
         }
         if !self.feature_scale.iter().all(|s| s.is_finite() && *s > 0.0) {
-            return Err(LinearModelError::NonFinite { field: "feature_scale" });
+            return Err(LinearModelError::NonFinite {
+                field: "feature_scale",
+            });
         }
         Ok(())
     }
@@ -236,7 +315,11 @@ impl LinearModel {
     pub fn check_spec(&self, spec: &HandSpec) -> Result<(), LinearModelError> {
         self.validate()?;
         if self.hand != spec.name || !self.dofs.iter().map(String::as_str).eq(spec.dof_names()) {
-            return Err(LinearModelError::HandMismatch { model: self.hand.clone(), spec: spec.name.clone(), model_dofs: self.dofs.clone() });
+            return Err(LinearModelError::HandMismatch {
+                model: self.hand.clone(),
+                spec: spec.name.clone(),
+                model_dofs: self.dofs.clone(),
+            });
         }
         Ok(())
     }

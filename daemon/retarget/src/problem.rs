@@ -33,7 +33,13 @@ pub(crate) struct Term {
 
 impl Term {
     pub fn new(kind: TermKind, weight: f64, delta: f64) -> Self {
-        Self { kind, weight, delta, target: DVec3::ZERO, length: 1.0 }
+        Self {
+            kind,
+            weight,
+            delta,
+            target: DVec3::ZERO,
+            length: 1.0,
+        }
     }
 }
 
@@ -58,7 +64,12 @@ impl Collision {
         let capsules: Vec<CapsuleGeom> = spec
             .capsules
             .iter()
-            .map(|c| CapsuleGeom { link: c.link, a: DVec3::from_array(c.a), b: DVec3::from_array(c.b), radius: c.radius })
+            .map(|c| CapsuleGeom {
+                link: c.link,
+                a: DVec3::from_array(c.a),
+                b: DVec3::from_array(c.b),
+                radius: c.radius,
+            })
             .collect();
         let mut pairs = Vec::new();
         for i in 0..spec.capsules.len() {
@@ -68,7 +79,12 @@ impl Collision {
                 }
             }
         }
-        Self { capsules, pairs, d_safe: spec.retarget.position.d_safe, weight }
+        Self {
+            capsules,
+            pairs,
+            d_safe: spec.retarget.position.d_safe,
+            weight,
+        }
     }
 }
 
@@ -93,11 +109,22 @@ pub struct Problem {
 }
 
 fn huber(s: f64, delta: f64) -> f64 {
-    if s <= delta { 0.5 * s * s } else { delta * (s - 0.5 * delta) }
+    if s <= delta {
+        0.5 * s * s
+    } else {
+        delta * (s - 0.5 * delta)
+    }
 }
 
 impl Problem {
-    pub(crate) fn new(spec: &HandSpec, kin: Kinematics, active: Vec<usize>, terms: Vec<Term>, collision: Option<Collision>, smoothness: f64) -> Self {
+    pub(crate) fn new(
+        spec: &HandSpec,
+        kin: Kinematics,
+        active: Vec<usize>,
+        terms: Vec<Term>,
+        collision: Option<Collision>,
+        smoothness: f64,
+    ) -> Self {
         let mut lower = [0.0; MAX_DOF];
         let mut upper = [0.0; MAX_DOF];
         for (i, d) in spec.dofs.iter().enumerate() {
@@ -181,13 +208,21 @@ impl Problem {
             TermKind::Direction { from, to } => {
                 let v = f.pos[to] - f.pos[from];
                 let l = v.length();
-                if l > 1e-12 { t.length * (v / l - t.target) } else { DVec3::ZERO }
+                if l > 1e-12 {
+                    t.length * (v / l - t.target)
+                } else {
+                    DVec3::ZERO
+                }
             }
         }
     }
 
     /// Objective at `q`; with `grad`, also the Gauss–Newton Hessian and gradient over the active DoFs.
-    pub(crate) fn evaluate(&mut self, q: &[f64], mut grad: Option<(&mut Hessian, &mut [f64; MAX_DOF])>) -> f64 {
+    pub(crate) fn evaluate(
+        &mut self,
+        q: &[f64],
+        mut grad: Option<(&mut Hessian, &mut [f64; MAX_DOF])>,
+    ) -> f64 {
         self.kin.forward(q, &mut self.frames);
         if let Some((h, g)) = grad.as_mut() {
             for &i in &self.active {
@@ -203,7 +238,9 @@ impl Problem {
             let r = self.residual(&t);
             let s = r.length();
             cost += t.weight * huber(s, t.delta);
-            let Some((h, g)) = grad.as_mut() else { continue };
+            let Some((h, g)) = grad.as_mut() else {
+                continue;
+            };
             let omega = t.weight * if s <= t.delta { 1.0 } else { t.delta / s };
             let mask = self.term_jacobian(&t);
             accumulate3(h, g, &self.jac, mask & self.active_mask, omega, r);
@@ -218,15 +255,19 @@ impl Problem {
                     continue;
                 }
                 cost += 0.5 * c.weight * pen * pen;
-                let Some((h, g)) = grad.as_mut() else { continue };
+                let Some((h, g)) = grad.as_mut() else {
+                    continue;
+                };
                 if d < 1e-12 {
                     continue;
                 }
                 let n = (pa - pb) / d;
                 let mask = self.kin.dof_mask(ca.link) | self.kin.dof_mask(cb.link);
                 zero(&mut self.jac, mask);
-                self.kin.add_point_jacobian(&self.frames, ca.link, pa, 1.0, &mut self.jac);
-                self.kin.add_point_jacobian(&self.frames, cb.link, pb, -1.0, &mut self.jac);
+                self.kin
+                    .add_point_jacobian(&self.frames, ca.link, pa, 1.0, &mut self.jac);
+                self.kin
+                    .add_point_jacobian(&self.frames, cb.link, pb, -1.0, &mut self.jac);
                 let mut m = mask & self.active_mask;
                 while m != 0 {
                     let k = m.trailing_zeros() as usize;
@@ -260,7 +301,12 @@ impl Problem {
 
     fn capsule_closest(&self, a: &CapsuleGeom, b: &CapsuleGeom) -> (DVec3, DVec3) {
         let f = &self.frames;
-        closest_points(f.point(a.link, a.a), f.point(a.link, a.b), f.point(b.link, b.a), f.point(b.link, b.b))
+        closest_points(
+            f.point(a.link, a.a),
+            f.point(a.link, a.b),
+            f.point(b.link, b.a),
+            f.point(b.link, b.b),
+        )
     }
 
     /// Surface distance of every collision pair below `d_safe` (for reports and tests).
@@ -283,21 +329,26 @@ impl Problem {
             TermKind::Vector { origin, task } => {
                 let mask = self.kin.dof_mask(origin) | self.kin.dof_mask(task);
                 zero(&mut self.jac, mask);
-                self.kin.add_point_jacobian(f, task, f.pos[task], 1.0, &mut self.jac);
-                self.kin.add_point_jacobian(f, origin, f.pos[origin], -1.0, &mut self.jac);
+                self.kin
+                    .add_point_jacobian(f, task, f.pos[task], 1.0, &mut self.jac);
+                self.kin
+                    .add_point_jacobian(f, origin, f.pos[origin], -1.0, &mut self.jac);
                 mask
             }
             TermKind::Position { link } => {
                 let mask = self.kin.dof_mask(link);
                 zero(&mut self.jac, mask);
-                self.kin.add_point_jacobian(f, link, f.pos[link], 1.0, &mut self.jac);
+                self.kin
+                    .add_point_jacobian(f, link, f.pos[link], 1.0, &mut self.jac);
                 mask
             }
             TermKind::Direction { from, to } => {
                 let mask = self.kin.dof_mask(from) | self.kin.dof_mask(to);
                 zero(&mut self.jac, mask);
-                self.kin.add_point_jacobian(f, to, f.pos[to], 1.0, &mut self.jac);
-                self.kin.add_point_jacobian(f, from, f.pos[from], -1.0, &mut self.jac);
+                self.kin
+                    .add_point_jacobian(f, to, f.pos[to], 1.0, &mut self.jac);
+                self.kin
+                    .add_point_jacobian(f, from, f.pos[from], -1.0, &mut self.jac);
                 let v = f.pos[to] - f.pos[from];
                 let l = v.length();
                 if l <= 1e-12 {
@@ -329,7 +380,14 @@ fn zero(jac: &mut [DVec3; MAX_DOF], mask: u64) {
 }
 
 /// H += ω JᵀJ (upper triangle by DoF index order), g += ω Jᵀr.
-fn accumulate3(h: &mut Hessian, g: &mut [f64; MAX_DOF], jac: &[DVec3; MAX_DOF], mask: u64, omega: f64, r: DVec3) {
+fn accumulate3(
+    h: &mut Hessian,
+    g: &mut [f64; MAX_DOF],
+    jac: &[DVec3; MAX_DOF],
+    mask: u64,
+    omega: f64,
+    r: DVec3,
+) {
     let mut mi = mask;
     while mi != 0 {
         let i = mi.trailing_zeros() as usize;
@@ -346,7 +404,14 @@ fn accumulate3(h: &mut Hessian, g: &mut [f64; MAX_DOF], jac: &[DVec3; MAX_DOF], 
     }
 }
 
-fn accumulate1(h: &mut Hessian, g: &mut [f64; MAX_DOF], jac: &[f64; MAX_DOF], mask: u64, omega: f64, r: f64) {
+fn accumulate1(
+    h: &mut Hessian,
+    g: &mut [f64; MAX_DOF],
+    jac: &[f64; MAX_DOF],
+    mask: u64,
+    omega: f64,
+    r: f64,
+) {
     let mut mi = mask;
     while mi != 0 {
         let i = mi.trailing_zeros() as usize;

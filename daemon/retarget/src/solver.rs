@@ -34,7 +34,12 @@ pub struct SolverSettings {
 
 impl Default for SolverSettings {
     fn default() -> Self {
-        Self { max_iterations: 40, step_tolerance: 1e-6, cost_tolerance: 1e-10, gradient_tolerance: 1e-12 }
+        Self {
+            max_iterations: 40,
+            step_tolerance: 1e-6,
+            cost_tolerance: 1e-10,
+            gradient_tolerance: 1e-12,
+        }
     }
 }
 
@@ -137,7 +142,11 @@ impl Solver {
                 let trial_cost = problem.evaluate(&self.trial[..n], None);
                 let actual = cost - trial_cost;
                 if actual > 0.0 && trial_cost.is_finite() {
-                    let rho = if predicted > 0.0 { actual / predicted } else { 0.0 };
+                    let rho = if predicted > 0.0 {
+                        actual / predicted
+                    } else {
+                        0.0
+                    };
                     lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                     lambda = lambda.max(1e-12);
                     nu = 2.0;
@@ -145,7 +154,9 @@ impl Solver {
                     let previous = cost;
                     cost = problem.evaluate(q, Some((&mut self.h, &mut self.g)));
                     accepted = true;
-                    if actual <= self.settings.cost_tolerance * previous.abs().max(1e-300) && max_step < 1e3 * self.settings.step_tolerance {
+                    if actual <= self.settings.cost_tolerance * previous.abs().max(1e-300)
+                        && max_step < 1e3 * self.settings.step_tolerance
+                    {
                         converged = true;
                     }
                     break;
@@ -162,7 +173,12 @@ impl Solver {
             self.build_groups(problem, q);
             self.max_projected_gradient()
         };
-        SolveReport { iterations, cost, converged, projected_gradient }
+        SolveReport {
+            iterations,
+            cost,
+            converged,
+            projected_gradient,
+        }
     }
 
     /// Partition the active DoFs into free variables, frozen bounds and tied couplings.
@@ -171,7 +187,9 @@ impl Solver {
         let mut tied_to = [usize::MAX; MAX_DOF];
         for &d in problem.active() {
             let (lo, hi) = problem.bounds(d);
-            if (q[d] <= lo + BOUND_EPS && self.g[d] > 0.0) || (q[d] >= hi - BOUND_EPS && self.g[d] < 0.0) {
+            if (q[d] <= lo + BOUND_EPS && self.g[d] > 0.0)
+                || (q[d] >= hi - BOUND_EPS && self.g[d] < 0.0)
+            {
                 frozen[d] = true;
             }
         }
@@ -214,7 +232,13 @@ impl Solver {
     /// Largest gradient entry over the free variables (zero at a KKT point).
     fn max_projected_gradient(&self) -> f64 {
         (0..self.ng)
-            .map(|a| self.groups[a][..self.group_len[a]].iter().map(|&d| self.g[d]).sum::<f64>().abs())
+            .map(|a| {
+                self.groups[a][..self.group_len[a]]
+                    .iter()
+                    .map(|&d| self.g[d])
+                    .sum::<f64>()
+                    .abs()
+            })
             .fold(0.0, f64::max)
     }
 
@@ -245,7 +269,7 @@ fn cholesky_solve(a: &mut [[f64; MAX_DOF]; MAX_DOF], b: &mut [f64; MAX_DOF], n: 
         for k in 0..j {
             d -= a[j][k] * a[j][k];
         }
-        if !(d > 0.0) || !d.is_finite() {
+        if d <= 0.0 || !d.is_finite() {
             return false;
         }
         let d = d.sqrt();

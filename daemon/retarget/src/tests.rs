@@ -151,7 +151,12 @@ fn converges_to_the_same_minimum_as_a_long_run() {
     let mut fast = Retargeter::new(&spec, RetargetConfig::new(Mode::Vector), None).unwrap();
     let a = fast.solve(&hand).unwrap().cost;
     let mut cfg = RetargetConfig::new(Mode::Vector);
-    cfg.solver = SolverSettings { max_iterations: 5000, step_tolerance: 0.0, cost_tolerance: 0.0, gradient_tolerance: 0.0 };
+    cfg.solver = SolverSettings {
+        max_iterations: 5000,
+        step_tolerance: 0.0,
+        cost_tolerance: 0.0,
+        gradient_tolerance: 0.0,
+    };
     cfg.cold_start_iterations = 5000;
     let mut slow = Retargeter::new(&spec, cfg, None).unwrap();
     let b = slow.solve(&hand).unwrap().cost;
@@ -211,7 +216,9 @@ fn dexpilot_pinch_brings_tips_together() {
     let k = Kinematics::new(&spec);
     let mut f = k.frames();
     k.forward(&q, &mut f);
-    let gap = (f.position(spec.link_index("thtip").unwrap()) - f.position(spec.link_index("fftip").unwrap())).length();
+    let gap = (f.position(spec.link_index("thtip").unwrap())
+        - f.position(spec.link_index("fftip").unwrap()))
+    .length();
     assert!(gap < 0.012, "pinch gap {gap}");
 }
 
@@ -235,8 +242,14 @@ fn position_mode_recovers_tips_and_respects_collision() {
     free.solve(&hand2).unwrap();
     r.problem.forward(free.current());
     let free_clearance = r.problem().min_capsule_clearance().unwrap();
-    assert!(free_clearance < 0.0, "the unpenalised solution should interpenetrate ({free_clearance})");
-    assert!(clearance > free_clearance + 0.002, "with penalty {clearance}, without {free_clearance}");
+    assert!(
+        free_clearance < 0.0,
+        "the unpenalised solution should interpenetrate ({free_clearance})"
+    );
+    assert!(
+        clearance > free_clearance + 0.002,
+        "with penalty {clearance}, without {free_clearance}"
+    );
 }
 
 #[test]
@@ -245,7 +258,10 @@ fn non_finite_landmarks_are_rejected() {
     let mut r = Retargeter::new(&spec, RetargetConfig::new(Mode::Vector), None).unwrap();
     let mut hand = landmarks_from_pose(&spec, &[0.1; 5]);
     hand[7].y = f64::NAN;
-    assert!(matches!(r.solve(&hand), Err(RetargetError::NonFiniteLandmark { index: 7 })));
+    assert!(matches!(
+        r.solve(&hand),
+        Err(RetargetError::NonFiniteLandmark { index: 7 })
+    ));
 }
 
 #[test]
@@ -256,7 +272,13 @@ fn linear_mode_fits_and_round_trips_through_a_file() {
     let mut labels = Vec::new();
     for i in 0..120 {
         let t = i as f64 / 120.0 * std::f64::consts::TAU;
-        let q = [0.35 + 0.3 * t.sin(), 0.6 + 0.4 * (2.0 * t).cos(), 0.6 + 0.5 * t.cos(), 0.7 + 0.5 * t.sin(), 0.35 + 0.3 * t.sin()];
+        let q = [
+            0.35 + 0.3 * t.sin(),
+            0.6 + 0.4 * (2.0 * t).cos(),
+            0.6 + 0.5 * t.cos(),
+            0.7 + 0.5 * t.sin(),
+            0.35 + 0.3 * t.sin(),
+        ];
         let mut h = landmarks_from_pose(&spec, &q);
         // The features need a palm: give the toy hand fixed MCPs.
         h[9] = DVec3::new(0.0, 0.0, 0.09);
@@ -279,12 +301,20 @@ fn linear_mode_fits_and_round_trips_through_a_file() {
         assert!((q - l).abs() < 0.1, "dof {d}: {q} vs {l}");
     }
     std::fs::write(&path, "{\"feature_set\": \"other\"}").unwrap();
-    assert!(matches!(LinearModel::load(&path), Err(LinearModelError::Parse { .. })));
+    assert!(matches!(
+        LinearModel::load(&path),
+        Err(LinearModelError::Parse { .. })
+    ));
     let mut bad = model.clone();
     bad.bias.pop();
     std::fs::write(&path, serde_json::to_string(&bad).unwrap()).unwrap();
-    assert!(matches!(LinearModel::load(&path), Err(LinearModelError::Shape { field: "bias", .. })));
+    assert!(matches!(
+        LinearModel::load(&path),
+        Err(LinearModelError::Shape { field: "bias", .. })
+    ));
     std::fs::remove_file(&path).ok();
-    assert!(matches!(Retargeter::new(&spec, RetargetConfig::new(Mode::Linear), None), Err(RetargetError::MissingLinearModel)));
+    assert!(matches!(
+        Retargeter::new(&spec, RetargetConfig::new(Mode::Linear), None),
+        Err(RetargetError::MissingLinearModel)
+    ));
 }
-

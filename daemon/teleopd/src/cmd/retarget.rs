@@ -1,0 +1,239 @@
+//! `teleopd retarget`: landmark JSON Lines in, joint JSON Lines out.
+
+use std::fmt::Write as _;
+use std::fs::File;
+use std::io::{BufRead, BufReader, BufWriter, IsTerminal, Write};
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use glam::DVec3;
+use indicatif::{ProgressBar, ProgressStyle};
+use teleopd_hand_spec::HandSpec;
+use teleopd_landmarks::{CanonicalizeOptions, LandmarkFrame};
+use teleopd_retarget::{HandPipeline, LinearModel, Mode, RetargetConfig};
+
+use crate::hand_specs;
+
+#[derive(Debug, Args)]
+pub struct RetargetArgs {
+    /// Hand spec name (shadow_right, inspire_left, ...) or path to a spec file.
+    #[arg(long)]
+    pub hand: String,
+    /// vector | dexpilot | position | linear.
+    #[arg(long, default_value = "vector", value_parser = parse_mode)]
+    pub mode: Mode,
+    /// Landmark JSON Lines ("-" for standard input).
+    #[arg(long)]
+    pub input: PathBuf,
+    /// Joint JSON Lines ("-" for standard output).
+    #[arg(long)]
+    pub output: PathBuf,
+    /// Free the joints the spec locks by default (the Shadow wrist WRJ1/WRJ2).
+    #[arg(long)]
+    pub free_wrist: bool,
+    /// Skip the filter stages (clamp, synergies, low-pass, rate limit).
+    #[arg(long)]
+    pub no_filter: bool,
+    /// Count and skip bad lines instead of stopping at the first.
+    #[arg(long)]
+    pub skip_bad: bool,
+    /// The landmarks are a mirror image (e.g. MediaPipe on a mirrored selfie view).
+    #[arg(long)]
+    pub mirror: bool,
+    /// Estimate the wrist frame from the palm even when the tracker gives orientations.
+    #[arg(long)]
+    pub palm_frame: bool,
+    /// Calibrated model for `--mode linear` (from `teleopd calibrate`).
+    #[arg(long)]
+    pub linear_model: Option<PathBuf>,
+    /// Override the spec's smoothness weight β.
+    #[arg(long)]
+    pub smoothness: Option<f64>,
+}
+
+pub fn parse_mode(s: &str) -> Result<Mode, String> {
+    Mode::parse(s).ok_or_else(|| format!("unknown mode {s:?} (vector, dexpilot, position, linear)"))
+}
+
+/// Lines of a JSON Lines file, with a progress bar on a terminal.
+pub struct LandmarkLines {
+    reader: Box<dyn BufRead>,
+    progress: ProgressBar,
+    line_no: usize,
+    buf: String,
+}
+
+impl LandmarkLines {
+    pub fn open(path: &PathBuf) -> Result<Self> {
+        let (reader, len): (Box<dyn BufRead>, u64) = if path.as_os_str() == "-" {
+            (Box::new(BufReader::new(std::io::stdin())), 0)
+        } else {
+            let f = File::open(path).with_context(|| format!("opening {}", path.display()))?;
+            let len = f.metadata().map(|m| m.len()).unwrap_or(0);
+            (Box::new(BufReader::new(f)), len)
+        };
+        let progress = if std::io::stderr().is_terminal() && len > 256 * 1024 {
+            let p = ProgressBar::new(len);
+            p.set_style(
+                ProgressStyle::with_template("{bar:40} {bytes}/{total_bytes} {per_sec} eta {eta}")
+                    .expect("valid template"),
+            );
+            p
+        } else {
+            ProgressBar::hidden()
+        };
+        Ok(Self {
+            reader,
+            progress,
+            line_no: 0,
+            buf: String::new(),
+        })
+    }
+
+    /// The next non-empty line and its 1-based number, or None at the end.
+    pub fn next_line(&mut self) -> Result<Option<(usize, &str)>> {
+        loop {
+            self.buf.clear();
+            let n = self
+                .reader
+                .read_line(&mut self.buf)
+                .with_context(|| format!("reading line {}", self.line_no + 1))?;
+            if n == 0 {
+                self.progress.finish_and_clear();
+                return Ok(None);
+            }
+            self.line_no += 1;
+            self.progress.inc(n as u64);
+            if !self.buf.trim().is_empty() {
+                return Ok(Some((self.line_no, self.buf.trim_end())));
+            }
+        }
+    }
+}
+
+/// Parse and canonicalise one line for `spec`.
+pub fn read_hand(
+    line: &str,
+    spec: &HandSpec,
+    opts: &CanonicalizeOptions,
+) -> Result<(f64, [DVec3; 21])> {
+    let frame = LandmarkFrame::from_json_line(line)?;
+    if frame.side.name() != spec.side.as_str() {
+        bail!(
+            "a {} hand cannot drive `{}` (a {} hand)",
+            frame.side,
+            spec.name,
+            spec.side.as_str()
+        );
+    }
+    let hand = frame.canonicalize(opts)?;
+    Ok((frame.t, hand.points))
+}
+
+fn open_output(path: &PathBuf) -> Result<Box<dyn Write>> {
+    Ok(if path.as_os_str() == "-" {
+        Box::new(BufWriter::new(std::io::stdout()))
+    } else {
+        Box::new(BufWriter::new(
+            File::create(path).with_context(|| format!("creating {}", path.display()))?,
+        ))
+    })
+}
+
+fn push_joints(out: &mut String, names: &[String], q: &[f64]) {
+    out.push('{');
+    for (i, (n, v)) in names.iter().zip(q).enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        let _ = write!(out, "\"{n}\":{v}");
+    }
+    out.push('}');
+}
+
+pub fn run(args: RetargetArgs) -> Result<()> {
+    let spec = hand_specs::load(&args.hand)?;
+    let linear = match (&args.linear_model, args.mode) {
+        (Some(p), _) => Some(LinearModel::load(p)?),
+        (None, Mode::Linear) => {
+            bail!("--mode linear needs --linear-model FILE (make one with `teleopd calibrate`)")
+        }
+        (None, _) => None,
+    };
+    let mut config = RetargetConfig::new(args.mode);
+    config.free_locked = args.free_wrist;
+    config.smoothness = args.smoothness;
+    let mut pipeline = HandPipeline::new(&spec, config, linear, !args.no_filter)
+        .with_context(|| format!("setting up `{}`", spec.name))?;
+    let names: Vec<String> = spec.dofs.iter().map(|d| d.name.clone()).collect();
+    let opts = CanonicalizeOptions {
+        mirror: args.mirror,
+        prefer_tracker_orientation: !args.palm_frame,
+    };
+    let mut lines = LandmarkLines::open(&args.input)?;
+    let mut out = open_output(&args.output)?;
+    let mut text = String::with_capacity(2048);
+    let (mut frames, mut bad, mut held) = (0usize, 0usize, 0usize);
+    let mut solve_us: Vec<f64> = Vec::new();
+    let mut residuals: Vec<f64> = Vec::new();
+    while let Some((line_no, line)) = lines.next_line()? {
+        let (t, points) = match read_hand(line, &spec, &opts) {
+            Ok(v) => v,
+            Err(e) if args.skip_bad => {
+                bad += 1;
+                eprintln!("{}:{line_no}: skipped: {e:#}", args.input.display());
+                continue;
+            }
+            Err(e) => return Err(e.context(format!("{}:{line_no}", args.input.display()))),
+        };
+        let start = Instant::now();
+        let frame = pipeline
+            .process(&points, t)
+            .with_context(|| format!("{}:{line_no}", args.input.display()))?;
+        let us = start.elapsed().as_secs_f64() * 1e6;
+        if frame.outcome.is_rejected() {
+            held += 1;
+        }
+        text.clear();
+        let _ = write!(text, "{{\"t\":{t},\"joints\":");
+        push_joints(&mut text, &names, frame.command);
+        text.push_str(",\"joints_raw\":");
+        push_joints(&mut text, &names, frame.raw);
+        if !spec.actuators.is_empty() {
+            text.push_str(",\"registers\":{");
+            for (i, a) in spec.actuators.iter().enumerate() {
+                if i > 0 {
+                    text.push(',');
+                }
+                let _ = write!(text, "\"{}\":{}", a.name, a.register(frame.command[a.dof]));
+            }
+            text.push('}');
+        }
+        let _ = write!(
+            text,
+            ",\"solve_us\":{:.1},\"residual_mm\":{:.4},\"iterations\":{}",
+            us, frame.residual_mm, frame.iterations
+        );
+        if let teleopd_filters::StepOutcome::Rejected(reason) = frame.outcome {
+            let _ = write!(text, ",\"held\":\"{reason}\"");
+        }
+        text.push_str("}\n");
+        out.write_all(text.as_bytes()).context("writing output")?;
+        solve_us.push(us);
+        residuals.push(frame.residual_mm);
+        frames += 1;
+    }
+    out.flush().context("writing output")?;
+    let med = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    eprintln!(
+        "{frames} frames ({bad} bad lines skipped, {held} held by the filter); solve median {:.1} µs; residual median {:.2} mm",
+        med(&mut solve_us),
+        med(&mut residuals)
+    );
+    Ok(())
+}

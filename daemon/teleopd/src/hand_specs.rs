@@ -1,0 +1,61 @@
+//! Finding a hand spec by name or path. The shipped specs are embedded so the
+//! binary works from any directory; `$TELEOPD_HAND_SPECS` (a directory) or an
+//! explicit path overrides them.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use teleopd_hand_spec::HandSpec;
+
+pub const BUILTIN: [(&str, &str); 4] = [
+    (
+        "shadow_right",
+        include_str!("../../../hand-specs/shadow_right.toml"),
+    ),
+    (
+        "shadow_left",
+        include_str!("../../../hand-specs/shadow_left.toml"),
+    ),
+    (
+        "inspire_right",
+        include_str!("../../../hand-specs/inspire_right.toml"),
+    ),
+    (
+        "inspire_left",
+        include_str!("../../../hand-specs/inspire_left.toml"),
+    ),
+];
+
+/// Load `name_or_path`: a path to a `.toml` spec, or the name of a spec in
+/// `$TELEOPD_HAND_SPECS` or among the embedded ones.
+pub fn load(name_or_path: &str) -> Result<HandSpec> {
+    let looks_like_path = name_or_path.ends_with(".toml") || name_or_path.contains('/');
+    if looks_like_path {
+        return HandSpec::load(name_or_path)
+            .map_err(anyhow::Error::new)
+            .with_context(|| format!("loading hand spec {name_or_path}"));
+    }
+    if let Some(dir) = std::env::var_os("TELEOPD_HAND_SPECS") {
+        let p = PathBuf::from(dir).join(format!("{name_or_path}.toml"));
+        if p.exists() {
+            return HandSpec::load(&p)
+                .map_err(anyhow::Error::new)
+                .with_context(|| format!("loading hand spec {}", p.display()));
+        }
+    }
+    match BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+        Some((n, text)) => {
+            let label = Path::new("hand-specs").join(format!("{n}.toml"));
+            HandSpec::parse(text, &label)
+                .map_err(anyhow::Error::new)
+                .with_context(|| format!("embedded hand spec {n}"))
+        }
+        None => {
+            let names: Vec<&str> = BUILTIN.iter().map(|(n, _)| *n).collect();
+            bail!(
+                "no hand spec named {name_or_path:?}: give a path to a .toml file or one of {}",
+                names.join(", ")
+            )
+        }
+    }
+}
