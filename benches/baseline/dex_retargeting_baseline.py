@@ -191,6 +191,10 @@ def main():
     ap.add_argument("--torch-threads", type=int, default=1, help="torch.set_num_threads (0 = leave default)")
     ap.add_argument("--compare-threads", action="store_true",
                     help="also time every config with the other thread setting (timing only)")
+    ap.add_argument("--max-frames", type=int, default=0,
+                    help="only the first N frames (0 = all); for a quicker same-run comparison")
+    ap.add_argument("--nofilter-only", action="store_true",
+                    help="run only the _nofilter variant (raw optimizer output; what compare.sh times)")
     args = ap.parse_args()
 
     import torch
@@ -202,6 +206,8 @@ def main():
     out = Path(args.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     frames = [json.loads(l) for l in open(args.landmarks) if l.strip()]
+    if args.max_frames > 0:
+        frames = frames[:args.max_frames]
     sides = {f["side"] for f in frames}
     assert len(sides) == 1, sides
     side = sides.pop()
@@ -225,7 +231,7 @@ def main():
         hand = name.split("_hand")[0] + "_hand"  # shadow_hand / inspire_hand
         mode = "dexpilot" if name.endswith("dexpilot") else "vector"
         q_by_filter = {}
-        for no_filter in (False, True):
+        for no_filter in ((True,) if args.nofilter_only else (False, True)):
             key = f"{hand}_{mode}" + ("_nofilter" if no_filter else "")
             meta, s, records, qraw = run(cfg, urdf_dir, frames, side, no_filter)
             q_by_filter[no_filter] = qraw
@@ -239,9 +245,10 @@ def main():
                                     **s}
             print(key, json.dumps({k: s[k] for k in ("frames", "solve_us", "task_err_mm_raw",
                                                      "task_err_mm_filtered_output")}), flush=True)
-        summary["runs"][f"{hand}_{mode}"]["raw_q_identical_to_nofilter_run_max_abs_diff"] = float(
-            np.abs(q_by_filter[False] - q_by_filter[True]).max())
-        if args.compare_threads:
+        if not args.nofilter_only:
+            summary["runs"][f"{hand}_{mode}"]["raw_q_identical_to_nofilter_run_max_abs_diff"] = float(
+                np.abs(q_by_filter[False] - q_by_filter[True]).max())
+        if args.compare_threads and not args.nofilter_only:
             other = default_threads if threads == 1 else 1
             torch.set_num_threads(other)
             _, s2, _, _ = run(cfg, urdf_dir, frames, side, False, keep_records=False)

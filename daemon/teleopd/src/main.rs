@@ -1,7 +1,15 @@
-//! `teleopd`: the teleoperation daemon's command line.
+//! `teleopd`: the teleoperation daemon and its tools.
 
 mod cmd;
+mod config;
 mod hand_specs;
+mod logging;
+mod realtime;
+mod stage;
+mod supervisor;
+
+use std::path::PathBuf;
+use std::time::Duration;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -19,16 +27,98 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run the daemon: start, watch and restart the stages (no --config: the embedded demo).
+    Run {
+        /// TOML config (see config/teleopd.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// No live status line on the terminal.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Show each stage of the running daemon: up, restarts, rate, drops, latency.
+    Status {
+        #[arg(long)]
+        json: bool,
+        /// Read the status of a daemon started with this config (its status_file).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Check a config file and exit.
+    Check { config: PathBuf },
     /// Retarget a landmark file (JSON Lines) to joint commands (JSON Lines).
     Retarget(cmd::retarget::RetargetArgs),
     /// Fit the linear mode from a calibration recording.
     Calibrate(cmd::calibrate::CalibrateArgs),
     /// List the embedded hand specs.
     Specs,
+    /// Run one stage process (used by the supervisor).
+    #[command(hide = true)]
+    Stage {
+        #[arg(long)]
+        config: PathBuf,
+        #[command(subcommand)]
+        stage: StageKind,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum StageKind {
+    Ingest { source: String },
+    Retarget,
+    Hand { spec: String },
+}
+
+fn load_config(path: Option<&PathBuf>) -> Result<config::Loaded> {
+    match path {
+        Some(p) => config::Loaded::from_file(p),
+        None => config::Loaded::embedded_default(),
+    }
 }
 
 fn main() -> Result<()> {
-    match Cli::parse().command {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Run {
+            config,
+            duration,
+            quiet,
+        } => {
+            logging::init();
+            let loaded = load_config(config.as_ref())?;
+            supervisor::run(
+                loaded,
+                supervisor::RunOptions {
+                    duration: duration.map(Duration::from_secs_f64),
+                    status_line: !quiet,
+                },
+            )
+        }
+        Command::Status { json, config } => {
+            let loaded = config
+                .as_deref()
+                .map(config::Loaded::from_file)
+                .transpose()?;
+            supervisor::print_status(&supervisor::status_path(loaded.as_ref()), json)
+        }
+        Command::Check { config } => {
+            let loaded = config::Loaded::from_file(&config)?;
+            let stages = supervisor::plan(&loaded)?;
+            println!(
+                "{}: ok ({} stages: {})",
+                config.display(),
+                stages.len(),
+                stages
+                    .iter()
+                    .map(|s| s.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            Ok(())
+        }
         Command::Retarget(a) => cmd::retarget::run(a),
         Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Specs => {
@@ -42,6 +132,15 @@ fn main() -> Result<()> {
                 );
             }
             Ok(())
+        }
+        Command::Stage { config, stage } => {
+            logging::init();
+            let loaded = config::Loaded::from_file(&config)?;
+            match stage {
+                StageKind::Ingest { source } => stage::ingest::run(&loaded, &source),
+                StageKind::Retarget => stage::retarget::run(&loaded),
+                StageKind::Hand { spec } => stage::hand::run(&loaded, &spec),
+            }
         }
     }
 }

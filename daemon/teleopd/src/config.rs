@@ -1,0 +1,403 @@
+//! The daemon's TOML configuration (`config/teleopd.toml` documents every key).
+//!
+//! Parsing and validation happen once, in the supervisor, before any stage
+//! starts; every error names the file, the line and the field. Stages receive
+//! the validated file's path and parse it again (cheap, and it keeps each stage
+//! process self-contained).
+
+use std::collections::HashSet;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Result, anyhow};
+use serde::Deserialize;
+use toml::Spanned;
+
+use crate::hand_specs;
+
+/// The embedded default: the demo pipeline.
+pub const DEFAULT_CONFIG: &str = include_str!("../../../config/teleopd.toml");
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    #[serde(default)]
+    pub daemon: DaemonSection,
+    #[serde(default, rename = "source")]
+    pub sources: Vec<Spanned<SourceConfig>>,
+    #[serde(default)]
+    pub wrist: teleopd_wrist::WristMapConfig,
+    #[serde(default, rename = "hand")]
+    pub hands: Vec<Spanned<HandConfig>>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaemonSection {
+    /// How often each stage publishes its status (ms).
+    pub status_interval_ms: u64,
+    /// Spin instead of blocking (lowest latency; costs a core per stage).
+    pub busy_poll: bool,
+    /// First restart delay after a crash (ms); doubles per consecutive crash.
+    pub restart_backoff_ms: u64,
+    pub restart_backoff_max_ms: u64,
+    /// Restarts allowed per stage within `restart_window_s` before the daemon gives up.
+    pub restart_budget: u32,
+    pub restart_window_s: u64,
+    /// Grace period for a stage to exit after SIGTERM before SIGKILL (ms).
+    pub stop_timeout_ms: u64,
+    /// Where `teleopd status` reads the live status (default: the runtime dir).
+    pub status_file: Option<PathBuf>,
+    /// Request SCHED_FIFO for the hand control loops (needs CAP_SYS_NICE).
+    pub realtime: bool,
+}
+
+impl Default for DaemonSection {
+    fn default() -> Self {
+        Self {
+            status_interval_ms: 500,
+            busy_poll: false,
+            restart_backoff_ms: 100,
+            restart_backoff_max_ms: 5000,
+            restart_budget: 10,
+            restart_window_s: 60,
+            stop_timeout_ms: 2000,
+            status_file: None,
+            realtime: false,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SideName {
+    Right,
+    Left,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "lowercase")]
+pub enum SourceConfig {
+    /// Built-in gesture generator: smooth gestures, sensor-like noise, dropped frames.
+    Synthetic {
+        name: Option<String>,
+        side: SideName,
+        #[serde(default = "rate_default")]
+        rate_hz: f64,
+        #[serde(default = "seed_default")]
+        seed: u64,
+        #[serde(default = "yes")]
+        noise: bool,
+    },
+    /// JSON Lines landmark file (the `teleopd retarget` input format).
+    File {
+        name: Option<String>,
+        path: PathBuf,
+        #[serde(default = "one")]
+        speed: f64,
+        #[serde(default)]
+        r#loop: bool,
+    },
+    /// VR tracker over UDP (docs/TRACKER_PROTOCOL.md).
+    Udp {
+        name: Option<String>,
+        #[serde(default = "bind_default")]
+        bind: String,
+        /// Control rate at which wrist poses are resampled and published (Hz).
+        #[serde(default = "rate_default")]
+        rate_hz: f64,
+    },
+}
+
+fn rate_default() -> f64 {
+    90.0
+}
+fn seed_default() -> u64 {
+    7
+}
+fn yes() -> bool {
+    true
+}
+fn one() -> f64 {
+    1.0
+}
+fn bind_default() -> String {
+    format!("127.0.0.1:{}", teleopd_tracker_protocol::DEFAULT_PORT)
+}
+
+impl SourceConfig {
+    pub fn name(&self, index: usize) -> String {
+        let (n, kind) = match self {
+            SourceConfig::Synthetic { name, .. } => (name, "synthetic"),
+            SourceConfig::File { name, .. } => (name, "file"),
+            SourceConfig::Udp { name, .. } => (name, "udp"),
+        };
+        n.clone().unwrap_or_else(|| format!("{kind}{index}"))
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HandConfig {
+    /// Hand-spec name or path.
+    pub spec: String,
+    /// vector | dexpilot | position | linear.
+    #[serde(default = "mode_default")]
+    pub mode: String,
+    #[serde(default)]
+    pub linear_model: Option<PathBuf>,
+    #[serde(default)]
+    pub free_wrist: bool,
+    #[serde(default = "yes")]
+    pub filter: bool,
+    /// Drive from landmarks (default) or from another configured Shadow hand's
+    /// targets through the TransDexNet Shadow → this-hand mapping.
+    #[serde(default)]
+    pub from_shadow: Option<String>,
+    /// Run a simulated hand for this spec.
+    #[serde(default = "yes")]
+    pub simulate: bool,
+    /// Simulated-hand state publishing rate (Hz).
+    #[serde(default = "state_rate_default")]
+    pub state_rate_hz: f64,
+    /// Inspire-style FORCE_SET for register commands (0..3000 g).
+    #[serde(default = "force_default")]
+    pub force: u16,
+    /// Inspire-style SPEED_SET for register commands (0..1000).
+    #[serde(default = "speed_default")]
+    pub speed: u16,
+    #[serde(default)]
+    pub sim: teleopd_hand_sim::SimConfig,
+}
+
+fn mode_default() -> String {
+    "vector".into()
+}
+fn state_rate_default() -> f64 {
+    500.0
+}
+fn force_default() -> u16 {
+    1000
+}
+fn speed_default() -> u16 {
+    1000
+}
+
+/// A parsed and validated configuration, with where it came from.
+#[derive(Debug, Clone)]
+pub struct Loaded {
+    pub config: Config,
+    pub text: String,
+}
+
+struct Located<'a> {
+    text: &'a str,
+    path: &'a Path,
+}
+
+impl Located<'_> {
+    fn line_of(&self, offset: usize) -> usize {
+        self.text[..offset.min(self.text.len())]
+            .matches('\n')
+            .count()
+            + 1
+    }
+
+    /// Line of `key = ` inside the table at `span`, else the table's first line.
+    fn line_in(&self, span: &Range<usize>, key: &str) -> usize {
+        let start = span.start.min(self.text.len());
+        let end = span.end.min(self.text.len()).max(start);
+        let mut offset = start;
+        for l in self.text[start..end].split_inclusive('\n') {
+            let t = l.trim_start();
+            if t.starts_with(key) && t[key.len()..].trim_start().starts_with('=') {
+                return self.line_of(offset);
+            }
+            offset += l.len();
+        }
+        self.line_of(start)
+    }
+
+    fn err(&self, line: usize, field: &str, msg: impl std::fmt::Display) -> anyhow::Error {
+        anyhow!("{}:{line}: field `{field}`: {msg}", self.path.display())
+    }
+}
+
+impl Loaded {
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow!("{}: cannot read config: {e}", path.display()))?;
+        Self::parse(text, path)
+    }
+
+    pub fn embedded_default() -> Result<Self> {
+        Self::parse(
+            DEFAULT_CONFIG.to_string(),
+            Path::new("<embedded config/teleopd.toml>"),
+        )
+    }
+
+    pub fn parse(text: String, path: &Path) -> Result<Self> {
+        let loc = Located { text: &text, path };
+        let config: Config = toml::from_str(&text).map_err(|e| {
+            let line = e.span().map(|s| loc.line_of(s.start)).unwrap_or(1);
+            let key = e
+                .span()
+                .and_then(|s| {
+                    text[..s.start]
+                        .rsplit('\n')
+                        .next()
+                        .and_then(|l| l.split('=').next())
+                        .map(|k| k.trim().to_string())
+                })
+                .filter(|k| !k.is_empty() && !k.contains(' ') && !k.starts_with('['))
+                .unwrap_or_default();
+            if key.is_empty() {
+                anyhow!("{}:{line}: {}", path.display(), e.message())
+            } else {
+                anyhow!("{}:{line}: field `{key}`: {}", path.display(), e.message())
+            }
+        })?;
+        validate(&config, &loc)?;
+        Ok(Self { config, text })
+    }
+
+    /// Source names, in config order.
+    pub fn source_names(&self) -> Vec<String> {
+        self.config
+            .sources
+            .iter()
+            .enumerate()
+            .map(|(i, s)| s.get_ref().name(i))
+            .collect()
+    }
+}
+
+fn validate(c: &Config, loc: &Located) -> Result<()> {
+    if c.sources.is_empty() {
+        return Err(anyhow!(
+            "{}: no [[source]]: nothing would drive the hands",
+            loc.path.display()
+        ));
+    }
+    let mut names = HashSet::new();
+    for (i, s) in c.sources.iter().enumerate() {
+        let span = s.span();
+        let name = s.get_ref().name(i);
+        if !names.insert(name.clone()) {
+            return Err(loc.err(
+                loc.line_in(&span, "name"),
+                "source.name",
+                format!("duplicate source name {name:?}"),
+            ));
+        }
+        match s.get_ref() {
+            SourceConfig::Synthetic { rate_hz, .. } | SourceConfig::Udp { rate_hz, .. }
+                if !(rate_hz.is_finite() && *rate_hz > 0.0 && *rate_hz <= 2000.0) =>
+            {
+                return Err(loc.err(
+                    loc.line_in(&span, "rate_hz"),
+                    "source.rate_hz",
+                    format!("must be in (0, 2000] Hz, got {rate_hz}"),
+                ));
+            }
+            SourceConfig::File { speed, .. } if !(speed.is_finite() && *speed > 0.0) => {
+                return Err(loc.err(
+                    loc.line_in(&span, "speed"),
+                    "source.speed",
+                    "must be a positive number",
+                ));
+            }
+            SourceConfig::File { path, .. } if !path.exists() => {
+                return Err(loc.err(
+                    loc.line_in(&span, "path"),
+                    "source.path",
+                    format!("{} does not exist", path.display()),
+                ));
+            }
+            SourceConfig::Udp { bind, .. } if bind.parse::<std::net::SocketAddr>().is_err() => {
+                return Err(loc.err(
+                    loc.line_in(&span, "bind"),
+                    "source.bind",
+                    format!("{bind:?} is not an address:port"),
+                ));
+            }
+            _ => {}
+        }
+    }
+    c.wrist
+        .validate()
+        .map_err(|e| anyhow!("{}: [wrist]: {e}", loc.path.display()))?;
+    if c.hands.is_empty() {
+        return Err(anyhow!(
+            "{}: no [[hand]]: nothing to drive",
+            loc.path.display()
+        ));
+    }
+    let mut specs = HashSet::new();
+    for h in &c.hands {
+        let span = h.span();
+        let hc = h.get_ref();
+        let spec = hand_specs::load(&hc.spec)
+            .map_err(|e| loc.err(loc.line_in(&span, "spec"), "hand.spec", format!("{e:#}")))?;
+        if !specs.insert(spec.name.clone()) {
+            return Err(loc.err(
+                loc.line_in(&span, "spec"),
+                "hand.spec",
+                format!("hand spec {:?} is configured twice", spec.name),
+            ));
+        }
+        if teleopd_retarget::Mode::parse(&hc.mode).is_none() {
+            return Err(loc.err(
+                loc.line_in(&span, "mode"),
+                "hand.mode",
+                format!(
+                    "unknown mode {:?} (vector, dexpilot, position, linear)",
+                    hc.mode
+                ),
+            ));
+        }
+        if hc.mode == "linear" && hc.linear_model.is_none() {
+            return Err(loc.err(
+                loc.line_in(&span, "mode"),
+                "hand.linear_model",
+                "mode \"linear\" needs `linear_model = \"model.json\"`",
+            ));
+        }
+        if !(hc.state_rate_hz.is_finite() && hc.state_rate_hz >= 1.0 && hc.state_rate_hz <= 5000.0)
+        {
+            return Err(loc.err(
+                loc.line_in(&span, "state_rate_hz"),
+                "hand.state_rate_hz",
+                "must be in [1, 5000] Hz",
+            ));
+        }
+        if hc.force > 3000 || hc.speed > 1000 {
+            return Err(loc.err(
+                loc.line_in(&span, "force"),
+                "hand.force",
+                "force must be ≤ 3000 and speed ≤ 1000",
+            ));
+        }
+        hc.sim
+            .resolve(!spec.actuators.is_empty())
+            .map_err(|e| loc.err(loc.line_in(&span, "sim"), "hand.sim", e))?;
+    }
+    for h in &c.hands {
+        let span = h.span();
+        if let Some(src) = &h.get_ref().from_shadow {
+            let found = c
+                .hands
+                .iter()
+                .any(|o| o.get_ref().spec == *src && o.get_ref().from_shadow.is_none());
+            if !found {
+                return Err(loc.err(
+                    loc.line_in(&span, "from_shadow"),
+                    "hand.from_shadow",
+                    format!("{src:?} is not a configured landmark-driven hand"),
+                ));
+            }
+        }
+    }
+    Ok(())
+}

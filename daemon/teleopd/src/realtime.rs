@@ -1,0 +1,18 @@
+//! Real-time scheduling for control loops, when the process may have it.
+
+/// Ask for SCHED_FIFO on the calling thread; logs and carries on without it.
+pub fn request_fifo(stage: &str) {
+    use thread_priority::{
+        RealtimeThreadSchedulePolicy, ThreadPriority, ThreadSchedulePolicy,
+        set_thread_priority_and_policy, thread_native_id,
+    };
+    let policy = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo);
+    let prio = ThreadPriority::Crossplatform(50u8.try_into().expect("50 is a valid priority"));
+    match set_thread_priority_and_policy(thread_native_id(), prio, policy) {
+        Ok(()) => tracing::info!(stage, "SCHED_FIFO priority 50"),
+        Err(e) => tracing::warn!(
+            stage,
+            "SCHED_FIFO unavailable ({e:?}); needs CAP_SYS_NICE or LimitRTPRIO"
+        ),
+    }
+}

@@ -1,0 +1,5 @@
+//! The stage processes. Each is a thin loop: receive, call the core, publish.
+pub mod hand;
+pub mod ingest;
+pub mod metrics;
+pub mod retarget;

@@ -1,0 +1,334 @@
+//! The retarget stage: `teleop/<side>/landmarks` → per configured hand: solve,
+//! filter, and publish `teleop/<side>/<robot>/targets` and `.../command`.
+//! A thin loop around `teleopd_retarget::HandPipeline`; its output depends only
+//! on the landmark messages it receives, so a replay re-runs it bit-identically.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use glam::DVec3;
+use teleopd_bus::{Bus, Inlet, Outlet, Wake, Wakeable, monotonic_ns};
+use teleopd_filters::{FilterChain, RejectReason, StepOutcome};
+use teleopd_hand_spec::HandSpec;
+use teleopd_ipc_schemas::{
+    HandCommand, HandLandmarks, JointTargets, MAX_ACTUATORS, MAX_JOINTS, Name, Registers,
+    StageStatus, command_kind, filter_outcome, service, stage_state,
+};
+use teleopd_retarget::cross_hand::ShadowMapping;
+use teleopd_retarget::pipeline::filter_chain;
+use teleopd_retarget::{HandPipeline, LinearModel, Mode, RetargetConfig};
+
+use crate::config::Loaded;
+use crate::hand_specs;
+use crate::stage::metrics::StageMetrics;
+
+pub const STAGE: &str = "retarget";
+
+/// Counter slots in this stage's `StageStatus::counters`.
+pub mod counter {
+    pub const SOLVE_ERRORS: usize = 0;
+    pub const FILTER_HELD: usize = 1;
+    pub const SEQUENCE_GAPS: usize = 2;
+    pub const NOT_CONVERGED: usize = 3;
+}
+
+enum Drive {
+    Landmarks(Box<HandPipeline>),
+    /// Mapped from the Shadow hand at index `source` of the same side.
+    FromShadow {
+        source: usize,
+        mapping: ShadowMapping,
+        chain: Box<FilterChain>,
+        started: bool,
+        last_t: f64,
+    },
+}
+
+struct Hand {
+    spec: HandSpec,
+    drive: Drive,
+    targets: Outlet<JointTargets>,
+    command: Outlet<HandCommand>,
+    speed: u16,
+    force: u16,
+    q: [f64; MAX_JOINTS],
+    raw: [f64; MAX_JOINTS],
+}
+
+struct SideHands {
+    inlet: Inlet<HandLandmarks>,
+    hands: Vec<Hand>,
+    last_sequence: Option<(u32, u64)>,
+}
+
+fn outcome_byte(o: StepOutcome) -> u8 {
+    match o {
+        StepOutcome::Accepted => filter_outcome::ACCEPTED,
+        StepOutcome::Rejected(RejectReason::NonFinite) => filter_outcome::REJECTED_NON_FINITE,
+        StepOutcome::Rejected(RejectReason::OutOfRange) => filter_outcome::REJECTED_OUT_OF_RANGE,
+        StepOutcome::Rejected(RejectReason::BadTimeStep) => filter_outcome::REJECTED_BAD_TIME_STEP,
+        StepOutcome::Rejected(RejectReason::WrongLength) => filter_outcome::REJECTED_WRONG_LENGTH,
+    }
+}
+
+pub fn run(loaded: &Loaded) -> Result<()> {
+    let mut bus = Bus::new(STAGE)?;
+    bus.set_busy_poll(loaded.config.daemon.busy_poll);
+    let status = bus.outlet::<StageStatus>(&service::stage_status(STAGE))?;
+    let mut metrics = StageMetrics::new(STAGE);
+    let interval_ns = loaded.config.daemon.status_interval_ms * 1_000_000;
+
+    let mut sides: Vec<SideHands> = Vec::new();
+    // Landmark-driven hands first, so mapped hands can refer to them.
+    let mut configured: Vec<_> = loaded
+        .config
+        .hands
+        .iter()
+        .map(|h| h.get_ref().clone())
+        .collect();
+    configured.sort_by_key(|h| h.from_shadow.is_some());
+    for hc in &configured {
+        let spec = hand_specs::load(&hc.spec)?;
+        let side_name = spec.side.as_str();
+        let robot = spec.family.clone();
+        let si = match sides
+            .iter()
+            .position(|s| s.inlet.service() == service::landmarks(side_name))
+        {
+            Some(i) => i,
+            None => {
+                sides.push(SideHands {
+                    inlet: bus.inlet(&service::landmarks(side_name))?,
+                    hands: Vec::new(),
+                    last_sequence: None,
+                });
+                sides.len() - 1
+            }
+        };
+        let drive = match &hc.from_shadow {
+            None => {
+                let mode = Mode::parse(&hc.mode).context("mode")?;
+                let mut rc = RetargetConfig::new(mode);
+                rc.free_locked = hc.free_wrist;
+                let linear = hc
+                    .linear_model
+                    .as_ref()
+                    .map(|p| LinearModel::load(p))
+                    .transpose()?;
+                Drive::Landmarks(Box::new(
+                    HandPipeline::new(&spec, rc, linear, hc.filter)
+                        .with_context(|| format!("hand {}", spec.name))?,
+                ))
+            }
+            Some(shadow_name) => {
+                let shadow_spec = hand_specs::load(shadow_name)?;
+                let source = sides[si]
+                    .hands
+                    .iter()
+                    .position(|h| h.spec.name == shadow_spec.name)
+                    .with_context(|| {
+                        format!(
+                            "{} maps from {shadow_name}, which is not on the same side",
+                            spec.name
+                        )
+                    })?;
+                let mapping = ShadowMapping::new(&shadow_spec, &spec)?;
+                let chain = filter_chain(&spec, &spec.rest_pose())?;
+                Drive::FromShadow {
+                    source,
+                    mapping,
+                    chain: Box::new(chain),
+                    started: false,
+                    last_t: 0.0,
+                }
+            }
+        };
+        let hand = Hand {
+            targets: bus.outlet(&service::targets(side_name, &robot))?,
+            command: bus.outlet(&service::command(side_name, &robot))?,
+            spec,
+            drive,
+            speed: hc.speed,
+            force: hc.force,
+            q: [0.0; MAX_JOINTS],
+            raw: [0.0; MAX_JOINTS],
+        };
+        sides[si].hands.push(hand);
+    }
+    tracing::info!(hands = configured.len(), "retarget stage running");
+    metrics.report(&status, stage_state::RUNNING, monotonic_ns())?;
+
+    loop {
+        let inlets: Vec<&dyn Wakeable> = sides.iter().map(|s| &s.inlet as &dyn Wakeable).collect();
+        let wake = bus.wait(&inlets, Duration::from_nanos(interval_ns))?;
+        drop(inlets);
+        if wake == Wake::Terminate {
+            break;
+        }
+        for side in &mut sides {
+            while let Some(msg) = side.inlet.try_recv()? {
+                metrics.received += 1;
+                if msg.valid == 0 {
+                    continue;
+                }
+                if let Some((src, seq)) = side.last_sequence
+                    && src == msg.header.source_id
+                    && msg.header.sequence > seq + 1
+                {
+                    metrics.counters[counter::SEQUENCE_GAPS] += msg.header.sequence - seq - 1;
+                }
+                side.last_sequence = Some((msg.header.source_id, msg.header.sequence));
+                process(side, &msg, &mut metrics);
+            }
+        }
+        metrics.report_if_due(&status, interval_ns, stage_state::RUNNING)?;
+    }
+    metrics.stopping(&status);
+    Ok(())
+}
+
+fn process(side: &mut SideHands, msg: &HandLandmarks, metrics: &mut StageMetrics) {
+    let mut points = [DVec3::ZERO; 21];
+    for (p, m) in points.iter_mut().zip(msg.points.iter()) {
+        *p = DVec3::from_array(*m);
+    }
+    let t = msg.header.capture_time_ns as f64 * 1e-9;
+    for i in 0..side.hands.len() {
+        let start = Instant::now();
+        let (hands_before, rest) = side.hands.split_at_mut(i);
+        let hand = &mut rest[0];
+        let n = hand.spec.dofs.len();
+        let (outcome, residual_mm, iterations, converged) = match &mut hand.drive {
+            Drive::Landmarks(p) => match p.process(&points, t) {
+                Ok(out) => {
+                    hand.q[..n].copy_from_slice(out.command);
+                    hand.raw[..n].copy_from_slice(out.raw);
+                    (
+                        out.outcome,
+                        out.residual_mm,
+                        out.iterations as u32,
+                        out.converged,
+                    )
+                }
+                Err(e) => {
+                    metrics.counters[counter::SOLVE_ERRORS] += 1;
+                    metrics.rejected += 1;
+                    tracing::warn!(hand = %hand.spec.name, "retarget failed: {e}");
+                    continue;
+                }
+            },
+            Drive::FromShadow {
+                source,
+                mapping,
+                chain,
+                started,
+                last_t,
+            } => {
+                let src = &hands_before[*source];
+                let sn = src.spec.dofs.len();
+                if mapping.map(&src.raw[..sn], &mut hand.raw[..n]).is_err() {
+                    metrics.counters[counter::SOLVE_ERRORS] += 1;
+                    continue;
+                }
+                let outcome = if *started {
+                    chain.step(&hand.raw[..n], t - *last_t, &mut hand.q[..n])
+                } else {
+                    match chain.reset(&hand.raw[..n]) {
+                        Ok(()) => {
+                            hand.q[..n].copy_from_slice(chain.current());
+                            StepOutcome::Accepted
+                        }
+                        Err(r) => StepOutcome::Rejected(r),
+                    }
+                };
+                if outcome.is_accepted() {
+                    *started = true;
+                    *last_t = t;
+                }
+                (outcome, f64::NAN, 0, true)
+            }
+        };
+        if outcome.is_rejected() {
+            metrics.counters[counter::FILTER_HELD] += 1;
+        }
+        if !converged {
+            metrics.counters[counter::NOT_CONVERGED] += 1;
+        }
+        let solve_ns = start.elapsed().as_nanos() as u64;
+        publish(
+            hand,
+            msg,
+            outcome,
+            residual_mm,
+            iterations,
+            converged,
+            solve_ns,
+            metrics,
+        );
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn publish(
+    hand: &Hand,
+    msg: &HandLandmarks,
+    outcome: StepOutcome,
+    residual_mm: f64,
+    iterations: u32,
+    converged: bool,
+    solve_ns: u64,
+    metrics: &mut StageMetrics,
+) {
+    let n = hand.spec.dofs.len();
+    let now = monotonic_ns();
+    let header = msg.header.forwarded(now);
+    let name = Name::new(&hand.spec.name);
+    let targets = JointTargets {
+        header,
+        hand_spec: name,
+        count: n as u32,
+        filter: outcome_byte(outcome),
+        converged: u8::from(converged),
+        _pad: 0,
+        positions: hand.q,
+        raw: hand.raw,
+        residual_mm,
+        solve_ns,
+        iterations,
+        _pad2: 0,
+    };
+    let mut registers = Registers {
+        angle: [-1; MAX_ACTUATORS],
+        speed: [0; MAX_ACTUATORS],
+        force: [0; MAX_ACTUATORS],
+    };
+    for (k, a) in hand.spec.actuators.iter().enumerate().take(MAX_ACTUATORS) {
+        registers.angle[k] = a.register(hand.q[a.dof]) as i16;
+        registers.speed[k] = hand.speed;
+        registers.force[k] = hand.force;
+    }
+    let command = HandCommand {
+        header,
+        hand_spec: name,
+        kind: if hand.spec.actuators.is_empty() {
+            command_kind::POSITIONS
+        } else {
+            command_kind::REGISTERS
+        },
+        _pad: [0; 3],
+        count: if hand.spec.actuators.is_empty() {
+            n as u32
+        } else {
+            hand.spec.actuators.len() as u32
+        },
+        positions: hand.q,
+        registers,
+    };
+    let ok = hand.targets.send(&targets).is_ok() & hand.command.send(&command).is_ok();
+    if ok {
+        metrics.published += 1;
+        metrics.latency(now.saturating_sub(msg.header.capture_time_ns));
+    } else {
+        metrics.dropped += 1;
+    }
+}

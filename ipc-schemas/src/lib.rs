@@ -1,0 +1,502 @@
+//! Every message teleopd's stages exchange over iceoryx2.
+//!
+//! All types are `#[repr(C)]`, fixed-size, pointer-free and `ZeroCopySend`, so a
+//! subscriber in another process (Rust or Python via ctypes) reads them in place
+//! from shared memory. Every message starts with a [`Header`]. The layout is part
+//! of the contract: [`SCHEMA_VERSION`] changes whenever any type's layout does,
+//! and `clients/python` is checked against [`layouts`] in CI.
+//!
+//! Service names follow one scheme ([`service`]); each publish-subscribe
+//! service is paired with an event service of the same name so subscribers can
+//! block in a WaitSet instead of spinning.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Bumped on any change to any message layout.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// Most joints a joint-space message carries.
+pub const MAX_JOINTS: usize = 32;
+/// Most register-driven actuators a command carries.
+pub const MAX_ACTUATORS: usize = 8;
+/// Canonical human landmarks (MediaPipe order).
+pub const LANDMARKS: usize = 21;
+/// Bytes for short identifiers (hand-spec names, stage names).
+pub const NAME_LEN: usize = 32;
+
+/// Common to every message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct Header {
+    /// [`SCHEMA_VERSION`] of the publisher.
+    pub schema_version: u32,
+    /// Which source produced the data this message derives from (see [`source_id`]).
+    pub source_id: u32,
+    /// The source's sequence number, carried unchanged through every stage.
+    pub sequence: u64,
+    /// When the source captured the data (CLOCK_MONOTONIC, ns).
+    pub capture_time_ns: u64,
+    /// When this message was published (CLOCK_MONOTONIC, ns).
+    pub publish_time_ns: u64,
+}
+
+impl Header {
+    pub const fn new(
+        source_id: u32,
+        sequence: u64,
+        capture_time_ns: u64,
+        publish_time_ns: u64,
+    ) -> Self {
+        Self {
+            schema_version: SCHEMA_VERSION,
+            source_id,
+            sequence,
+            capture_time_ns,
+            publish_time_ns,
+        }
+    }
+
+    /// The same source data, republished now by a later stage.
+    pub const fn forwarded(&self, publish_time_ns: u64) -> Self {
+        Self {
+            publish_time_ns,
+            ..*self
+        }
+    }
+}
+
+/// A short fixed-capacity UTF-8 name (NUL-padded).
+#[derive(Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct Name {
+    pub bytes: [u8; NAME_LEN],
+}
+
+impl Name {
+    /// Truncates at a character boundary to fit.
+    pub fn new(s: &str) -> Self {
+        let mut bytes = [0u8; NAME_LEN];
+        let mut end = s.len().min(NAME_LEN);
+        while !s.is_char_boundary(end) {
+            end -= 1;
+        }
+        bytes[..end].copy_from_slice(&s.as_bytes()[..end]);
+        Self { bytes }
+    }
+
+    pub fn as_str(&self) -> &str {
+        let end = self.bytes.iter().position(|&b| b == 0).unwrap_or(NAME_LEN);
+        std::str::from_utf8(&self.bytes[..end]).unwrap_or("")
+    }
+}
+
+impl std::fmt::Debug for Name {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}", self.as_str())
+    }
+}
+
+/// Hand side, as a byte.
+pub mod side {
+    pub const RIGHT: u8 = 0;
+    pub const LEFT: u8 = 1;
+}
+
+/// The input format landmarks were converted from (`HandLandmarks::format`).
+pub mod landmark_format {
+    pub const MEDIAPIPE_WORLD: u8 = 0;
+    pub const OPENXR26: u8 = 1;
+    pub const WEBXR25: u8 = 2;
+    pub const CANONICAL21: u8 = 3;
+    pub const SYNTHETIC: u8 = 4;
+}
+
+/// Tracker status bits (`HandLandmarks::tracker_status`, `WristPose::status`).
+pub mod tracker_status {
+    /// The tracker reports the hand as tracked.
+    pub const ACTIVE: u32 = 1 << 0;
+    /// Orientation data is valid (XR formats).
+    pub const ORIENTATION_VALID: u32 = 1 << 1;
+    /// Position data is valid.
+    pub const POSITION_VALID: u32 = 1 << 2;
+    /// The source interpolated or held this sample (no fresh measurement).
+    pub const HELD: u32 = 1 << 3;
+}
+
+/// One hand's landmarks in the canonical wrist frame (see `docs/FRAMES.md`).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleopd.HandLandmarks")]
+pub struct HandLandmarks {
+    pub header: Header,
+    /// [`side`].
+    pub side: u8,
+    /// [`landmark_format`] of the original input.
+    pub format: u8,
+    /// 1 when the points are a usable hand; 0 for "hand lost" notifications.
+    pub valid: u8,
+    pub _pad: u8,
+    /// [`tracker_status`] bits.
+    pub tracker_status: u32,
+    /// Detector or tracker confidence in 0..1 (1 when the source gives none).
+    pub confidence: f32,
+    pub _pad2: u32,
+    /// MediaPipe order, metres, canonical wrist frame.
+    pub points: [[f64; 3]; LANDMARKS],
+    /// Pose of the canonical wrist frame in the source frame: position (m) and
+    /// orientation quaternion (x, y, z, w).
+    pub wrist_position: [f64; 3],
+    pub wrist_orientation: [f64; 4],
+}
+
+/// The operator's wrist pose mapped into the robot/simulator frame.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleopd.WristPose")]
+pub struct WristPose {
+    pub header: Header,
+    pub side: u8,
+    /// 1 when this step updated the pose, 0 when it was held (stale input).
+    pub updated: u8,
+    /// 1 when the increment was clamped to ε_p / ε_q.
+    pub clamped: u8,
+    pub _pad: u8,
+    pub status: u32,
+    pub position: [f64; 3],
+    /// Quaternion x, y, z, w.
+    pub orientation: [f64; 4],
+}
+
+/// Filter outcome of a joint-targets message (`JointTargets::filter`).
+pub mod filter_outcome {
+    pub const ACCEPTED: u8 = 0;
+    pub const REJECTED_NON_FINITE: u8 = 1;
+    pub const REJECTED_OUT_OF_RANGE: u8 = 2;
+    pub const REJECTED_BAD_TIME_STEP: u8 = 3;
+    pub const REJECTED_WRONG_LENGTH: u8 = 4;
+    pub const UNFILTERED: u8 = 5;
+}
+
+/// Retargeted joint targets for one hand spec, after the filter stages.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleopd.JointTargets")]
+pub struct JointTargets {
+    pub header: Header,
+    /// Hand-spec name (e.g. `shadow_right`).
+    pub hand_spec: Name,
+    /// Valid entries of `positions` / `raw`, in the spec's DoF order.
+    pub count: u32,
+    /// [`filter_outcome`].
+    pub filter: u8,
+    pub converged: u8,
+    pub _pad: u16,
+    /// Filtered command (radians).
+    pub positions: [f64; MAX_JOINTS],
+    /// Solver output before the filter stages (radians).
+    pub raw: [f64; MAX_JOINTS],
+    pub residual_mm: f64,
+    pub solve_ns: u64,
+    pub iterations: u32,
+    pub _pad2: u32,
+}
+
+/// How a [`HandCommand`] is to be read.
+pub mod command_kind {
+    /// `positions[..count]` are joint targets in radians (Shadow-style).
+    pub const POSITIONS: u8 = 0;
+    /// `registers` drive actuators (Inspire ANGLE/SPEED/FORCE convention).
+    pub const REGISTERS: u8 = 1;
+}
+
+/// Register block for register-driven hands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct Registers {
+    /// ANGLE_SET 0..1000 (1000 = open), −1 = keep the current target.
+    pub angle: [i16; MAX_ACTUATORS],
+    /// SPEED_SET 0..1000 (1000 = full stroke in 600 ms).
+    pub speed: [u16; MAX_ACTUATORS],
+    /// FORCE_SET 0..3000 (grams).
+    pub force: [u16; MAX_ACTUATORS],
+}
+
+/// A command for one robot hand.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleopd.HandCommand")]
+pub struct HandCommand {
+    pub header: Header,
+    pub hand_spec: Name,
+    /// [`command_kind`].
+    pub kind: u8,
+    pub _pad: [u8; 3],
+    /// Joints in `positions`, or actuators in `registers`.
+    pub count: u32,
+    pub positions: [f64; MAX_JOINTS],
+    pub registers: Registers,
+}
+
+/// Watchdog state of a hand (`HandState::watchdog`).
+pub mod watchdog {
+    pub const ACTIVE: u8 = 0;
+    pub const HOLD: u8 = 1;
+    pub const SAFE_RAMP: u8 = 2;
+}
+
+/// Measured state of one robot hand: every joint of its spec (mimic joints included).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleopd.HandState")]
+pub struct HandState {
+    pub header: Header,
+    pub hand_spec: Name,
+    pub count: u32,
+    /// [`watchdog`].
+    pub watchdog: u8,
+    pub _pad: [u8; 3],
+    pub position: [f64; MAX_JOINTS],
+    pub velocity: [f64; MAX_JOINTS],
+    pub effort: [f64; MAX_JOINTS],
+    /// ANGLE_ACT-style registers for register-driven hands (0..1000).
+    pub registers: [u16; MAX_ACTUATORS],
+    /// Sequence of the last command applied (its header's `sequence`).
+    pub last_command_sequence: u64,
+    /// How late the control loop woke for this cycle (ns).
+    pub wake_lateness_ns: u64,
+}
+
+/// Stage run state (`StageStatus::state`).
+pub mod stage_state {
+    pub const STARTING: u8 = 0;
+    pub const RUNNING: u8 = 1;
+    pub const STOPPING: u8 = 2;
+}
+
+/// Latency summary over a stage's recent window (ns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct LatencySummary {
+    pub samples: u64,
+    pub p50_ns: u64,
+    pub p99_ns: u64,
+    pub max_ns: u64,
+}
+
+/// Periodic health and metrics of one stage process.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("teleopd.StageStatus")]
+pub struct StageStatus {
+    pub header: Header,
+    pub stage: Name,
+    pub pid: u32,
+    pub state: u8,
+    pub _pad: [u8; 3],
+    /// Messages in, out, and dropped or rejected (bad input, gaps, stale).
+    pub received: u64,
+    pub published: u64,
+    pub dropped: u64,
+    pub rejected: u64,
+    /// Publish rate over the last window (Hz).
+    pub rate_hz: f64,
+    /// Capture → this stage's publish.
+    pub latency: LatencySummary,
+    /// Stage-specific counters (see the stage's docs); unused entries are 0.
+    pub counters: [u64; 8],
+}
+
+/// The service naming scheme: `teleop/<side>/...`. Every pub-sub service has an
+/// event service of the same name for wake-ups.
+pub mod service {
+    /// `teleop/<side>/landmarks` — [`super::HandLandmarks`].
+    pub fn landmarks(side: &str) -> String {
+        format!("teleop/{side}/landmarks")
+    }
+    /// `teleop/<side>/wrist_pose` — [`super::WristPose`].
+    pub fn wrist_pose(side: &str) -> String {
+        format!("teleop/{side}/wrist_pose")
+    }
+    /// `teleop/<side>/<robot>/targets` — [`super::JointTargets`].
+    pub fn targets(side: &str, robot: &str) -> String {
+        format!("teleop/{side}/{robot}/targets")
+    }
+    /// `teleop/<side>/<robot>/command` — [`super::HandCommand`].
+    pub fn command(side: &str, robot: &str) -> String {
+        format!("teleop/{side}/{robot}/command")
+    }
+    /// `teleop/<side>/<robot>/state` — [`super::HandState`].
+    pub fn state(side: &str, robot: &str) -> String {
+        format!("teleop/{side}/{robot}/state")
+    }
+    /// `teleop/stage/<stage>/status` — [`super::StageStatus`].
+    pub fn stage_status(stage: &str) -> String {
+        format!("teleop/stage/{stage}/status")
+    }
+    /// Reserved for camera frames: `teleop/camera/<name>/frames`.
+    pub fn camera_frames(camera: &str) -> String {
+        format!("teleop/camera/{camera}/frames")
+    }
+}
+
+/// A stable 32-bit id for a source name (FNV-1a), for [`Header::source_id`].
+pub const fn source_id(name: &str) -> u32 {
+    let b = name.as_bytes();
+    let mut h: u32 = 0x811c_9dc5;
+    let mut i = 0;
+    while i < b.len() {
+        h ^= b[i] as u32;
+        h = h.wrapping_mul(0x0100_0193);
+        i += 1;
+    }
+    h
+}
+
+/// Layout facts of every message (name, size, alignment, field offsets), for
+/// checking other-language mirrors (the Python client) against this crate.
+pub mod layouts {
+    use super::*;
+    use std::mem::{align_of, offset_of, size_of};
+
+    pub struct Layout {
+        pub type_name: &'static str,
+        pub size: usize,
+        pub align: usize,
+        pub fields: &'static [(&'static str, usize)],
+    }
+
+    macro_rules! layout {
+        ($t:ty, $name:literal, [$($f:ident),* $(,)?]) => {
+            Layout {
+                type_name: $name,
+                size: size_of::<$t>(),
+                align: align_of::<$t>(),
+                fields: &[$((stringify!($f), offset_of!($t, $f))),*],
+            }
+        };
+    }
+
+    pub fn all() -> Vec<Layout> {
+        vec![
+            layout!(
+                Header,
+                "Header",
+                [
+                    schema_version,
+                    source_id,
+                    sequence,
+                    capture_time_ns,
+                    publish_time_ns
+                ]
+            ),
+            layout!(
+                HandLandmarks,
+                "HandLandmarks",
+                [
+                    header,
+                    side,
+                    format,
+                    valid,
+                    tracker_status,
+                    confidence,
+                    points,
+                    wrist_position,
+                    wrist_orientation
+                ]
+            ),
+            layout!(
+                WristPose,
+                "WristPose",
+                [
+                    header,
+                    side,
+                    updated,
+                    clamped,
+                    status,
+                    position,
+                    orientation
+                ]
+            ),
+            layout!(
+                JointTargets,
+                "JointTargets",
+                [
+                    header,
+                    hand_spec,
+                    count,
+                    filter,
+                    converged,
+                    positions,
+                    raw,
+                    residual_mm,
+                    solve_ns,
+                    iterations
+                ]
+            ),
+            layout!(Registers, "Registers", [angle, speed, force]),
+            layout!(
+                HandCommand,
+                "HandCommand",
+                [header, hand_spec, kind, count, positions, registers]
+            ),
+            layout!(
+                HandState,
+                "HandState",
+                [
+                    header,
+                    hand_spec,
+                    count,
+                    watchdog,
+                    position,
+                    velocity,
+                    effort,
+                    registers,
+                    last_command_sequence,
+                    wake_lateness_ns
+                ]
+            ),
+            layout!(
+                LatencySummary,
+                "LatencySummary",
+                [samples, p50_ns, p99_ns, max_ns]
+            ),
+            layout!(
+                StageStatus,
+                "StageStatus",
+                [
+                    header, stage, pid, state, received, published, dropped, rejected, rate_hz,
+                    latency, counters
+                ]
+            ),
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip_and_truncate() {
+        assert_eq!(Name::new("shadow_right").as_str(), "shadow_right");
+        let long = "x".repeat(40);
+        assert_eq!(Name::new(&long).as_str().len(), NAME_LEN);
+        assert_eq!(Name::new("ééééééééééééééééé").as_str().chars().count(), 16);
+    }
+
+    #[test]
+    fn no_implicit_padding() {
+        // Explicit padding fields keep the layout identical across languages.
+        for l in layouts::all() {
+            assert_eq!(l.size % l.align, 0, "{}", l.type_name);
+        }
+        assert_eq!(std::mem::size_of::<Header>(), 32);
+        assert_eq!(std::mem::offset_of!(HandLandmarks, points), 48);
+    }
+
+    #[test]
+    fn source_ids_are_stable() {
+        assert_eq!(source_id(""), 0x811c_9dc5);
+        assert_eq!(source_id("a"), 0xe40c_292c);
+    }
+}
