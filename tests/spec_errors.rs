@@ -162,15 +162,12 @@ fn unknown_link_in_first_vector_pair() {
     expect(
         &e,
         b.line_of("{ origin = \"palm\", task = \"thtipp\", human = [0, 4] },"),
-        "retarget.vector.pairs.task",
+        "retarget.vector.pairs[0].task",
         "thtipp",
     );
 }
 
 #[test]
-#[ignore = "bug: hand-spec reports the line of the FIRST `task =` in [retarget] (line_in on the \
-            whole retarget span; daemon/hand-spec/src/lib.rs, vector pair loop), not the broken pair's line: \
-            mftip -> mftipp in pairs[2] is reported at the thtip pair's line"]
 fn unknown_link_in_third_vector_pair() {
     let b = broken(
         "{ origin = \"palm\", task = \"mftip\", human = [0, 12] },",
@@ -180,7 +177,7 @@ fn unknown_link_in_third_vector_pair() {
     expect(
         &e,
         b.line_of("{ origin = \"palm\", task = \"mftipp\", human = [0, 12] },"),
-        "retarget.vector.pairs.task",
+        "retarget.vector.pairs[2].task",
         "mftipp",
     );
 }

@@ -355,6 +355,28 @@ impl<'a> Builder<'a> {
         self.line_of(start)
     }
 
+    /// The line where `key = "value"` (or just `"value"`) is written at or after
+    /// `span`, for errors about one entry of an array of inline tables.
+    fn line_of_value(&self, span: &Range<usize>, key: &str, value: &str) -> usize {
+        let start = span.start.min(self.text.len());
+        let rest = &self.text[start..];
+        let quoted = format!("\"{value}\"");
+        let mut off = start;
+        for line in rest.split_inclusive('\n') {
+            if let Some(i) = line.find(&quoted) {
+                let before = line[..i].trim_end().trim_end_matches('=').trim_end();
+                if before.ends_with(key) {
+                    return self.line_of(off);
+                }
+            }
+            off += line.len();
+        }
+        match rest.find(&quoted) {
+            Some(i) => self.line_of(start + i),
+            None => self.line_in(span, key),
+        }
+    }
+
     fn err(
         &self,
         line: Option<usize>,
@@ -783,10 +805,13 @@ impl<'a> Builder<'a> {
                     key: &str,
                     field: String|
          -> Result<usize, SpecError> {
-            link_of
-                .get(name)
-                .copied()
-                .ok_or_else(|| self.at(span, key, field, format!("unknown link {name:?}")))
+            link_of.get(name).copied().ok_or_else(|| {
+                self.err(
+                    Some(self.line_of_value(span, key, name)),
+                    field,
+                    format!("unknown link {name:?}"),
+                )
+            })
         };
         let ls = file.links.span();
         let lsec = file.links.get_ref();
@@ -900,15 +925,20 @@ impl<'a> Builder<'a> {
             }
         };
         let mut vector = Vec::new();
-        for p in &r.vector.pairs {
+        for (i, p) in r.vector.pairs.iter().enumerate() {
             vector.push(VectorPair {
                 origin: link(
                     &p.origin,
                     &rs,
                     "origin",
-                    "retarget.vector.pairs.origin".into(),
+                    format!("retarget.vector.pairs[{i}].origin"),
                 )?,
-                task: link(&p.task, &rs, "task", "retarget.vector.pairs.task".into())?,
+                task: link(
+                    &p.task,
+                    &rs,
+                    "task",
+                    format!("retarget.vector.pairs[{i}].task"),
+                )?,
                 human: [
                     human_idx(p.human[0], "vector.pairs.human")?,
                     human_idx(p.human[1], "vector.pairs.human")?,
@@ -943,28 +973,33 @@ impl<'a> Builder<'a> {
         }
         let p = &r.position;
         let mut targets = Vec::new();
-        for t in &p.targets {
+        for (i, t) in p.targets.iter().enumerate() {
             targets.push(PositionTarget {
                 link: link(
                     &t.link,
                     &rs,
                     "link",
-                    "retarget.position.targets.link".into(),
+                    format!("retarget.position.targets[{i}].link"),
                 )?,
                 human: human_idx(t.human, "position.targets.human")?,
                 weight: positive(t.weight, "position.targets.weight")?,
             });
         }
         let mut directions = Vec::new();
-        for t in &p.directions {
+        for (i, t) in p.directions.iter().enumerate() {
             directions.push(DirectionTarget {
                 from: link(
                     &t.from,
                     &rs,
                     "from",
-                    "retarget.position.directions.from".into(),
+                    format!("retarget.position.directions[{i}].from"),
                 )?,
-                to: link(&t.to, &rs, "to", "retarget.position.directions.to".into())?,
+                to: link(
+                    &t.to,
+                    &rs,
+                    "to",
+                    format!("retarget.position.directions[{i}].to"),
+                )?,
                 human: [
                     human_idx(t.human[0], "position.directions.human")?,
                     human_idx(t.human[1], "position.directions.human")?,

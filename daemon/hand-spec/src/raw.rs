@@ -172,7 +172,7 @@ pub(crate) struct DexPilotSection {
     pub eta2: f64,
     #[serde(default)]
     pub scaling: Option<f64>,
-    /// Huber threshold on the vector distance (metres); DexPilot uses the plain Huber loss.
+    /// Huber (SmoothL1) threshold on the vector distance (metres).
     #[serde(default = "dexpilot_huber_default")]
     pub huber_delta: f64,
 }

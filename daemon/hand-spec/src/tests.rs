@@ -127,7 +127,7 @@ fn unknown_key_is_rejected() {
 fn unknown_link_in_retarget() {
     let t = TWO_LINK.replace("task = \"tip\"", "task = \"fingertip\"");
     let e = parse(&t).unwrap_err();
-    assert_eq!(e.field, "retarget.vector.pairs.task");
+    assert_eq!(e.field, "retarget.vector.pairs[0].task");
     assert!(e.message.contains("fingertip"));
     assert_eq!(e.line, Some(57), "{e}");
 }

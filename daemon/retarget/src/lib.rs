@@ -440,11 +440,11 @@ impl Retargeter {
                 let l = v.length();
                 let dir = if l > 1e-9 { v / l } else { DVec3::ZERO };
                 t.target = dir * if thumb { s.eta1 } else { s.eta2 };
-                t.weight = if thumb { 200.0 } else { 400.0 } / n_terms;
+                t.weight = if thumb { 200.0 } else { 400.0 } / (n_terms * s.huber_delta);
             } else {
                 t.target = scaling * v;
                 // Wrist→tip vectors weigh (pairs + fingers): they anchor the hand shape.
-                t.weight = if k < n_pairs { 1.0 } else { n_terms } / n_terms;
+                t.weight = if k < n_pairs { 1.0 } else { n_terms } / (n_terms * s.huber_delta);
             }
         }
     }

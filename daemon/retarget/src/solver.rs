@@ -36,8 +36,8 @@ impl Default for SolverSettings {
     fn default() -> Self {
         Self {
             max_iterations: 40,
-            step_tolerance: 1e-6,
-            cost_tolerance: 1e-10,
+            step_tolerance: 1e-5,
+            cost_tolerance: 1e-8,
             gradient_tolerance: 1e-12,
         }
     }

@@ -53,6 +53,8 @@ enum Command {
     Retarget(cmd::retarget::RetargetArgs),
     /// Fit the linear mode from a calibration recording.
     Calibrate(cmd::calibrate::CalibrateArgs),
+    /// Benchmarks: `bench pipeline` measures capture → simulated-hand latency.
+    Bench(cmd::bench::BenchArgs),
     /// List the embedded hand specs.
     Specs,
     /// Run one stage process (used by the supervisor).
@@ -121,6 +123,7 @@ fn main() -> Result<()> {
         }
         Command::Retarget(a) => cmd::retarget::run(a),
         Command::Calibrate(a) => cmd::calibrate::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
         Command::Specs => {
             for (name, _) in hand_specs::BUILTIN {
                 let s = hand_specs::load(name)?;

@@ -1,0 +1,218 @@
+//! Reading a message's joints: valid slices by `count`, and the joint names
+//! of its hand spec.
+//!
+//! Two orders exist:
+//! - [`HandState`] carries every moving joint of the spec (mimic joints
+//!   included) in spec file order: [`state_joint_names`].
+//! - [`JointTargets`] and position [`HandCommand`]s carry the spec's
+//!   independent DoFs in command order: [`command_joint_names`].
+
+use std::path::{Path, PathBuf};
+
+use teleopd_hand_spec::{HandSpec, JointKind};
+use teleopd_ipc_schemas::{
+    HandCommand, HandState, JointTargets, MAX_ACTUATORS, MAX_JOINTS, command_kind,
+};
+
+use crate::ClientError;
+
+/// The shipped specs, embedded like the daemon's, so names resolve from any directory.
+const BUILTIN: [(&str, &str); 4] = [
+    (
+        "shadow_right",
+        include_str!("../../../hand-specs/shadow_right.toml"),
+    ),
+    (
+        "shadow_left",
+        include_str!("../../../hand-specs/shadow_left.toml"),
+    ),
+    (
+        "inspire_right",
+        include_str!("../../../hand-specs/inspire_right.toml"),
+    ),
+    (
+        "inspire_left",
+        include_str!("../../../hand-specs/inspire_left.toml"),
+    ),
+];
+
+/// Load the hand spec a message names (`hand_spec` field, e.g. `shadow_right`):
+/// `$TELEOPD_HAND_SPECS/<name>.toml` if present (as the daemon does), else the
+/// embedded copy, or a path to a `.toml` file.
+pub fn hand_spec(name_or_path: &str) -> Result<HandSpec, ClientError> {
+    let err = |e: &dyn std::fmt::Display| ClientError::Spec(format!("{name_or_path}: {e}"));
+    if name_or_path.ends_with(".toml") || name_or_path.contains('/') {
+        return HandSpec::load(name_or_path).map_err(|e| err(&e));
+    }
+    if let Some(dir) = std::env::var_os("TELEOPD_HAND_SPECS") {
+        let p = PathBuf::from(dir).join(format!("{name_or_path}.toml"));
+        if p.exists() {
+            return HandSpec::load(&p).map_err(|e| err(&e));
+        }
+    }
+    match BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+        Some((n, text)) => {
+            HandSpec::parse(text, &Path::new("hand-specs").join(format!("{n}.toml")))
+                .map_err(|e| err(&e))
+        }
+        None => Err(err(
+            &"no such hand spec (not in $TELEOPD_HAND_SPECS nor embedded)",
+        )),
+    }
+}
+
+/// Names of [`HandState`] `position`/`velocity`/`effort` entries: every
+/// revolute joint of the spec, in spec order (24 for Shadow incl. the wrist,
+/// 12 for Inspire).
+pub fn state_joint_names(spec: &str) -> Result<Vec<String>, ClientError> {
+    let s = hand_spec(spec)?;
+    Ok(s.joints
+        .iter()
+        .filter(|j| j.kind == JointKind::Revolute)
+        .map(|j| j.name.clone())
+        .collect())
+}
+
+/// Names of [`JointTargets`] and position-[`HandCommand`] entries: the
+/// spec's DoFs in command order.
+pub fn command_joint_names(spec: &str) -> Result<Vec<String>, ClientError> {
+    Ok(hand_spec(spec)?.dof_names().map(str::to_string).collect())
+}
+
+fn valid(count: u32, cap: usize) -> usize {
+    (count as usize).min(cap)
+}
+
+/// A message with a hand spec and joint positions.
+pub trait JointMessage {
+    /// The hand spec the joints belong to (e.g. `shadow_right`).
+    fn spec_name(&self) -> &str;
+    /// Valid joint entries.
+    fn joint_count(&self) -> usize;
+    /// Joint positions (radians), `joint_count()` long.
+    fn positions(&self) -> &[f64];
+    /// `(name, position)` pairs, given the names for this message kind
+    /// ([`state_joint_names`] or [`command_joint_names`]).
+    fn named<'a>(&'a self, names: &'a [String]) -> Vec<(&'a str, f64)> {
+        names
+            .iter()
+            .map(String::as_str)
+            .zip(self.positions().iter().copied())
+            .collect()
+    }
+}
+
+impl JointMessage for HandState {
+    fn spec_name(&self) -> &str {
+        self.hand_spec.as_str()
+    }
+    fn joint_count(&self) -> usize {
+        valid(self.count, MAX_JOINTS)
+    }
+    fn positions(&self) -> &[f64] {
+        &self.position[..self.joint_count()]
+    }
+}
+
+impl JointMessage for JointTargets {
+    fn spec_name(&self) -> &str {
+        self.hand_spec.as_str()
+    }
+    fn joint_count(&self) -> usize {
+        valid(self.count, MAX_JOINTS)
+    }
+    fn positions(&self) -> &[f64] {
+        &self.positions[..self.joint_count()]
+    }
+}
+
+/// For a register command, `positions()` is empty (see [`CommandExt::angles`]).
+impl JointMessage for HandCommand {
+    fn spec_name(&self) -> &str {
+        self.hand_spec.as_str()
+    }
+    fn joint_count(&self) -> usize {
+        if self.kind == command_kind::POSITIONS {
+            valid(self.count, MAX_JOINTS)
+        } else {
+            0
+        }
+    }
+    fn positions(&self) -> &[f64] {
+        &self.positions[..self.joint_count()]
+    }
+}
+
+/// [`HandState`] extras.
+pub trait HandStateExt {
+    /// Joint velocities (rad/s).
+    fn velocities(&self) -> &[f64];
+    /// Joint efforts (N·m, simulated).
+    fn efforts(&self) -> &[f64];
+}
+
+impl HandStateExt for HandState {
+    fn velocities(&self) -> &[f64] {
+        &self.velocity[..self.joint_count()]
+    }
+    fn efforts(&self) -> &[f64] {
+        &self.effort[..self.joint_count()]
+    }
+}
+
+/// [`JointTargets`] extras.
+pub trait JointTargetsExt {
+    /// Solver output before the filter stages (radians).
+    fn raw_positions(&self) -> &[f64];
+}
+
+impl JointTargetsExt for JointTargets {
+    fn raw_positions(&self) -> &[f64] {
+        &self.raw[..self.joint_count()]
+    }
+}
+
+/// [`HandCommand`] extras for register-driven hands.
+pub trait CommandExt {
+    /// Actuators in the register block (0 for a position command).
+    fn actuator_count(&self) -> usize;
+    /// ANGLE_SET registers (0..1000, 1000 = open; −1 = keep).
+    fn angles(&self) -> &[i16];
+    /// SPEED_SET registers.
+    fn speeds(&self) -> &[u16];
+    /// FORCE_SET registers (grams).
+    fn forces(&self) -> &[u16];
+}
+
+impl CommandExt for HandCommand {
+    fn actuator_count(&self) -> usize {
+        if self.kind == command_kind::REGISTERS {
+            valid(self.count, MAX_ACTUATORS)
+        } else {
+            0
+        }
+    }
+    fn angles(&self) -> &[i16] {
+        &self.registers.angle[..self.actuator_count()]
+    }
+    fn speeds(&self) -> &[u16] {
+        &self.registers.speed[..self.actuator_count()]
+    }
+    fn forces(&self) -> &[u16] {
+        &self.registers.force[..self.actuator_count()]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_specs_have_the_expected_joint_counts() {
+        assert_eq!(state_joint_names("shadow_right").unwrap().len(), 24);
+        assert_eq!(state_joint_names("inspire_right").unwrap().len(), 12);
+        assert_eq!(state_joint_names("shadow_left").unwrap().len(), 24);
+        assert_eq!(command_joint_names("inspire_left").unwrap().len(), 6);
+        assert!(state_joint_names("nope").is_err());
+    }
+}
