@@ -78,6 +78,10 @@ pub fn runtime_dir() -> PathBuf {
     if let Some(d) = std::env::var_os("TELEOPD_RUNTIME_DIR") {
         return PathBuf::from(d);
     }
+    // Set by systemd for units with RuntimeDirectory=.
+    if let Some(d) = std::env::var_os("RUNTIME_DIRECTORY") {
+        return PathBuf::from(d);
+    }
     if let Some(d) = std::env::var_os("XDG_RUNTIME_DIR") {
         return PathBuf::from(d).join("teleopd");
     }

@@ -119,6 +119,10 @@ pub struct PipelineArgs {
     /// iceoryx2 processes spin instead of blocking in the WaitSet.
     #[arg(long)]
     pub busy_poll: bool,
+    /// Run the three processes SCHED_FIFO 50 (as `realtime = true` does for the hand loop;
+    /// needs CAP_SYS_NICE): shields the figures from other load on the machine.
+    #[arg(long)]
+    pub realtime: bool,
     /// Seconds of idle CPU measurement after the data (after a 3 s settle); 0 skips it.
     #[arg(long, default_value_t = 5.0)]
     pub idle: f64,
@@ -152,6 +156,8 @@ pub struct NodeArgs {
     pub hand: String,
     #[arg(long)]
     pub busy_poll: bool,
+    #[arg(long)]
+    pub realtime: bool,
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
@@ -425,6 +431,16 @@ fn landmarks_side(spec: &HandSpec) -> Side {
 
 fn run_node(a: NodeArgs) -> Result<()> {
     let spec = hand_specs::load(&a.hand)?;
+    if a.realtime {
+        use thread_priority::{
+            RealtimeThreadSchedulePolicy, ThreadPriority, ThreadSchedulePolicy,
+            set_thread_priority_and_policy, thread_native_id,
+        };
+        let policy = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo);
+        let prio = ThreadPriority::Crossplatform(50u8.try_into().expect("valid priority"));
+        set_thread_priority_and_policy(thread_native_id(), prio, policy)
+            .map_err(|e| anyhow::anyhow!("SCHED_FIFO for the bench process: {e:?}"))?;
+    }
     match a.role {
         Role::Source => node_source(&a, &spec),
         Role::Retarget => node_retarget(&a, &spec),
@@ -1028,6 +1044,9 @@ fn spawn_node(
     if a.busy_poll {
         cmd.arg("--busy-poll");
     }
+    if a.realtime {
+        cmd.arg("--realtime");
+    }
     let mut child = cmd.spawn().with_context(|| format!("spawning {name}"))?;
     let stdout = child.stdout.take().context("child stdout")?;
     let stdin = child.stdin.take();
@@ -1296,6 +1315,9 @@ fn sustainable(r: &RunResult, limit_us: f64) -> bool {
 
 fn run_pipeline(a: PipelineArgs) -> Result<()> {
     hand_specs::load(&a.hand)?;
+    if a.realtime && a.busy_poll {
+        bail!("--realtime with --busy-poll would starve the machine");
+    }
     let load_start = loadavg();
     let ts = transports(a.transport);
     let mut tag = 0;
@@ -1374,6 +1396,7 @@ fn run_pipeline(a: PipelineArgs) -> Result<()> {
         v["mode"] = json!(if a.rate == "max" { "max" } else { "fixed" });
         v["hand"] = json!(a.hand);
         v["busy_poll"] = json!(a.busy_poll);
+        v["realtime"] = json!(a.realtime);
         v["warmup"] = json!(a.warmup);
         if !sweep.is_empty() {
             v["sweep"] = Value::Array(
@@ -1403,8 +1426,9 @@ fn run_pipeline(a: PipelineArgs) -> Result<()> {
 
 fn print_table(a: &PipelineArgs, results: &[RunResult], ratio: Option<f64>, load_start: &str) {
     println!(
-        "pipeline latency: {} (vector, filters on), {} — {} ({} vCPUs), load {} → {}",
+        "pipeline latency: {} (vector, filters on){}, {} — {} ({} vCPUs), load {} → {}",
         a.hand,
+        if a.realtime { ", SCHED_FIFO" } else { "" },
         if a.rate == "max" {
             "highest sustainable rate".to_string()
         } else {
