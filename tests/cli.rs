@@ -358,12 +358,16 @@ fn mirror_flag_undoes_a_mirrored_file() {
 #[test]
 fn left_right_symmetry() {
     // Mirror the demo (x -> -x) and call it a left hand: the left spec must give
-    // the right spec's joints. Shadow left is an exact mirror of the right.
+    // the right spec's joints. Shadow left is an exact mirror of the right; the
+    // two solves differ only by rounding, which can end the solver one
+    // iteration apart (it stops on a 1e-8 relative cost decrease, where
+    // weakly observed joints may still creep by ~1e-3 rad). A wrong mirror
+    // shows up as tenths of a radian.
     let (_d, input) = write_lines(&transform(|v| {
         mirror_x(v);
         v["side"] = Value::from("left");
     }));
-    for (right, left, tol) in [("shadow_right", "shadow_left", 1e-6)] {
+    for (right, left, tol) in [("shadow_right", "shadow_left", 5e-3)] {
         let spec = load_spec(right);
         for mode in ["vector", "dexpilot", "position"] {
             let (o, r) = retarget(right, mode, &demo(), &[]);

@@ -3,7 +3,7 @@
 //!
 //! Two orders exist:
 //! - [`HandState`] carries every moving joint of the spec (mimic joints
-//!   included) in spec file order: [`state_joint_names`].
+//!   included) in the spec's tree order (parent first): [`state_joint_names`].
 //! - [`JointTargets`] and position [`HandCommand`]s carry the spec's
 //!   independent DoFs in command order: [`command_joint_names`].
 
@@ -62,7 +62,7 @@ pub fn hand_spec(name_or_path: &str) -> Result<HandSpec, ClientError> {
 }
 
 /// Names of [`HandState`] `position`/`velocity`/`effort` entries: every
-/// revolute joint of the spec, in spec order (24 for Shadow incl. the wrist,
+/// revolute joint of the spec, in tree order (24 for Shadow incl. the wrist,
 /// 12 for Inspire).
 pub fn state_joint_names(spec: &str) -> Result<Vec<String>, ClientError> {
     let s = hand_spec(spec)?;

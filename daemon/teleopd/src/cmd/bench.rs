@@ -126,6 +126,9 @@ pub struct PipelineArgs {
     /// Seconds of idle CPU measurement after the data (after a 3 s settle); 0 skips it.
     #[arg(long, default_value_t = 5.0)]
     pub idle: f64,
+    /// Split each transport's samples into this many rounds, alternating transports.
+    #[arg(long, default_value_t = 5)]
+    pub rounds: usize,
     /// --rate max: a step whose end-to-end p99 exceeds this is not sustainable.
     #[arg(long, default_value_t = 2000.0)]
     pub p99_limit_us: f64,
@@ -449,7 +452,7 @@ fn run_node(a: NodeArgs) -> Result<()> {
 }
 
 enum Tx {
-    Ice(teleopd_bus::Outlet<HandLandmarks>, Bus),
+    Ice(Box<teleopd_bus::Outlet<HandLandmarks>>, Box<Bus>),
     Sock(UnixStream, Vec<u8>),
 }
 
@@ -460,7 +463,10 @@ fn node_source(a: &NodeArgs, spec: &HandSpec) -> Result<()> {
         Transport::Iceoryx2 => {
             let mut bus = Bus::new("bench-source")?;
             bus.set_busy_poll(a.busy_poll);
-            Tx::Ice(bus.outlet(&service::landmarks(side_name))?, bus)
+            Tx::Ice(
+                Box::new(bus.outlet(&service::landmarks(side_name))?),
+                Box::new(bus),
+            )
         }
         Transport::Socket => {
             let st = UnixStream::connect(a.dir.join("retarget.sock"))
@@ -936,6 +942,65 @@ struct RunResult {
     active_cpu: Vec<(&'static str, f64)>,
     idle_cpu: Option<Vec<(&'static str, f64)>>,
     wall_s: f64,
+    rounds: usize,
+    raw: Raw,
+}
+
+/// Per-message durations (ns), kept to merge rounds.
+#[derive(Debug, Clone, Default)]
+struct Raw {
+    e2e: Vec<u64>,
+    hops: [Vec<u64>; 4],
+    lateness: Vec<u64>,
+}
+
+impl Raw {
+    fn stats(&self) -> (Stats, Vec<(&'static str, Stats)>, Stats) {
+        (
+            Stats::of(self.e2e.clone()),
+            HOPS.iter()
+                .zip(&self.hops)
+                .map(|(n, v)| (*n, Stats::of(v.clone())))
+                .collect(),
+            Stats::of(self.lateness.clone()),
+        )
+    }
+}
+
+/// Rounds of one transport (run interleaved with the other's) as one result.
+fn merge(parts: Vec<RunResult>) -> RunResult {
+    let mut it = parts.into_iter();
+    let mut m = it.next().expect("at least one round");
+    let mut cpu_wall: Vec<f64> = m.active_cpu.iter().map(|(_, c)| c * m.wall_s).collect();
+    let mut rate_wall = m.achieved_rate_hz * m.wall_s;
+    for p in it {
+        m.raw.e2e.extend_from_slice(&p.raw.e2e);
+        for (o, v) in m.raw.hops.iter_mut().zip(&p.raw.hops) {
+            o.extend_from_slice(v);
+        }
+        m.raw.lateness.extend_from_slice(&p.raw.lateness);
+        m.sent += p.sent;
+        m.received += p.received;
+        m.source_late += p.source_late;
+        for (o, (_, c)) in cpu_wall.iter_mut().zip(&p.active_cpu) {
+            *o += c * p.wall_s;
+        }
+        rate_wall += p.achieved_rate_hz * p.wall_s;
+        m.wall_s += p.wall_s;
+        m.rounds += p.rounds;
+        if p.idle_cpu.is_some() {
+            m.idle_cpu = p.idle_cpu;
+        }
+    }
+    for ((_, c), cw) in m.active_cpu.iter_mut().zip(&cpu_wall) {
+        *c = cw / m.wall_s;
+    }
+    m.achieved_rate_hz = rate_wall / m.wall_s;
+    let (e, h, l) = m.raw.stats();
+    m.end_to_end = e;
+    m.hops = h;
+    m.lateness = l;
+    m
 }
 
 impl RunResult {
@@ -979,6 +1044,7 @@ impl RunResult {
             "active_cpu_percent": cpu(&self.active_cpu),
             "idle_cpu_percent": self.idle_cpu.as_deref().map(cpu),
             "wall_s": round2(self.wall_s),
+            "rounds": self.rounds,
         })
     }
 }
@@ -1121,9 +1187,9 @@ fn run_once(
     std::fs::create_dir_all(&dir)?;
     let prefix = format!("teleopd_bench_{pid}_{tag}_");
     let count = samples + a.warmup;
-    let result = (|| -> Result<RunResult> {
+    let result = {
         let mut nodes = Vec::new();
-        let r = (|| -> Result<RunResult> {
+        let mut drive = || -> Result<RunResult> {
             nodes.push(spawn_node(
                 Role::Sink,
                 "hand",
@@ -1190,10 +1256,11 @@ fn run_once(
                 None
             };
             analyse(&dir, t, rate, count, a.warmup, active_cpu, idle_cpu, wall)
-        })();
+        };
+        let r = drive();
         stop(&mut nodes);
         r
-    })();
+    };
     // TELEOPD_BENCH_KEEP=1 keeps the raw timestamp files for inspection.
     if std::env::var_os("TELEOPD_BENCH_KEEP").is_some() {
         eprintln!("raw timestamps kept in {}", dir.display());
@@ -1251,25 +1318,27 @@ fn analyse(
         .lines()
         .filter_map(|l| l.parse().ok())
         .collect();
-    let [h0, h1, h2, h3] = hops;
+    let raw = Raw {
+        e2e,
+        hops,
+        lateness,
+    };
+    let (end_to_end, hops, lateness) = raw.stats();
     Ok(RunResult {
         transport: t,
         rate_hz: rate,
-        end_to_end: Stats::of(e2e),
-        hops: vec![
-            (HOPS[0], Stats::of(h0)),
-            (HOPS[1], Stats::of(h1)),
-            (HOPS[2], Stats::of(h2)),
-            (HOPS[3], Stats::of(h3)),
-        ],
+        end_to_end,
+        hops,
         sent: count - warmup,
         received,
         achieved_rate_hz: achieved,
         source_late,
-        lateness: Stats::of(lateness),
+        lateness,
         active_cpu,
         idle_cpu,
         wall_s,
+        rounds: 1,
+        raw,
     })
 }
 
@@ -1368,12 +1437,20 @@ fn run_pipeline(a: PipelineArgs) -> Result<()> {
         if !(rate > 0.0 && rate <= 100_000.0) {
             bail!("--rate {rate}: out of range");
         }
-        let mut out = Vec::new();
-        for &t in &ts {
-            tag += 1;
-            out.push(run_once(&a, t, rate, samples_for(rate), a.idle, tag)?);
+        // Rounds alternate between the transports so both see the same
+        // background load; the idle measurement follows each transport's last round.
+        let total = samples_for(rate);
+        let rounds = a.rounds.clamp(1, total.max(1));
+        let mut parts: Vec<Vec<RunResult>> = vec![Vec::new(); ts.len()];
+        for k in 0..rounds {
+            let n = total / rounds + usize::from(k < total % rounds);
+            for (i, &t) in ts.iter().enumerate() {
+                tag += 1;
+                let idle = if k + 1 == rounds { a.idle } else { 0.0 };
+                parts[i].push(run_once(&a, t, rate, n, idle, tag)?);
+            }
         }
-        (out, Vec::new())
+        (parts.into_iter().map(merge).collect(), Vec::new())
     };
     let ice = results.iter().find(|r| r.transport == Transport::Iceoryx2);
     let sock = results.iter().find(|r| r.transport == Transport::Socket);
