@@ -30,3 +30,22 @@ def cargo_run(args: list[str], timeout: float = 900) -> str:
     if p.returncode != 0:
         raise RuntimeError(f"cargo {' '.join(args)} failed:\n{p.stderr[-4000:]}")
     return p.stdout
+
+
+_TELEOPD: list[Path] = []
+
+
+def teleopd_bin() -> Path:
+    """`teleopd`, built once per session like the Rust tests do (`--profile test`
+    into target/debug, so it reuses `cargo test`'s build); $TELEOPD_BIN overrides."""
+    if os.environ.get("TELEOPD_BIN"):
+        return Path(os.environ["TELEOPD_BIN"])
+    if not _TELEOPD:
+        cargo_run(["build", "--quiet", "-p", "teleopd", "--profile", "test"])
+        target = Path(os.environ.get("CARGO_TARGET_DIR", REPO_ROOT / "target"))
+        if not target.is_absolute():
+            target = REPO_ROOT / target
+        bin_ = target / "debug" / "teleopd"
+        assert bin_.exists(), f"{bin_} was not built"
+        _TELEOPD.append(bin_)
+    return _TELEOPD[0]

@@ -233,10 +233,23 @@ impl Bus {
                     .map_err(|e| BusError::Wait(format!("{e:?}")))?,
             );
         }
+        // The WaitSet's epoll timeout has millisecond resolution (rounded up),
+        // which would make a 500 Hz control loop wake ~0.5 ms late: wait the
+        // whole milliseconds there and sleep the remainder precisely.
+        let deadline = std::time::Instant::now() + timeout;
+        let whole_ms = Duration::from_millis(timeout.as_millis().min(u128::from(u64::MAX)) as u64);
         let result = ws
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, whole_ms)
             .map_err(|e| BusError::Wait(format!("{e:?}")))?;
         drop(guards);
+        if result == WaitSetRunResult::AllEventsHandled && !inlets.iter().any(|i| i.has_data()) {
+            let now = std::time::Instant::now();
+            // Only the sub-millisecond tail: an early wake-up without data
+            // (a stray notification) must not turn into a long blind sleep.
+            if now < deadline && deadline - now < Duration::from_millis(1) {
+                std::thread::sleep(deadline - now);
+            }
+        }
         for i in inlets {
             i.drain_events();
         }

@@ -95,8 +95,9 @@ impl Transport {
 
 #[derive(Debug, Clone, Args)]
 pub struct PipelineArgs {
-    /// Landmark rate in Hz, or `max`: step the rate up (250, 500, 1000, … Hz) until
-    /// messages are lost, the source cannot keep the rate, or the p99 passes --p99-limit-us.
+    /// Landmark rate in Hz, or `max`: step the rate up (250, 500, 1000, … Hz) until messages
+    /// are lost, the source cannot keep the rate, the median doubles (queueing) or the p99
+    /// passes --p99-limit-us; the last sustainable step is reported.
     #[arg(long, default_value = "90")]
     pub rate: String,
     /// Run for this many seconds per transport (overrides --samples: samples = rate × S).
@@ -130,7 +131,7 @@ pub struct PipelineArgs {
     #[arg(long, default_value_t = 5)]
     pub rounds: usize,
     /// --rate max: a step whose end-to-end p99 exceeds this is not sustainable.
-    #[arg(long, default_value_t = 2000.0)]
+    #[arg(long, default_value_t = 5000.0)]
     pub p99_limit_us: f64,
 }
 
@@ -1377,9 +1378,13 @@ fn transports(sel: TransportSel) -> Vec<Transport> {
     }
 }
 
-/// Sustainable: nothing lost, the source kept its rate, p99 under the limit.
-fn sustainable(r: &RunResult, limit_us: f64) -> bool {
-    r.lost() == 0 && r.achieved_rate_hz >= 0.95 * r.rate_hz && r.end_to_end.p99_us <= limit_us
+/// Sustainable: nothing lost, the source kept its rate, no queueing (the median
+/// stays within 2× the lowest step's) and the p99 under the limit.
+fn sustainable(r: &RunResult, base_p50_us: f64, limit_us: f64) -> bool {
+    r.lost() == 0
+        && r.achieved_rate_hz >= 0.95 * r.rate_hz
+        && r.end_to_end.p50_us <= 2.0 * base_p50_us
+        && r.end_to_end.p99_us <= limit_us
 }
 
 fn run_pipeline(a: PipelineArgs) -> Result<()> {
@@ -1394,18 +1399,19 @@ fn run_pipeline(a: PipelineArgs) -> Result<()> {
         Some(d) => ((rate * d) as usize).max(1),
         None => a.samples,
     };
-    let (results, sweep): (Vec<RunResult>, Vec<RunResult>) = if a.rate == "max" {
-        const RATES: [f64; 9] = [
-            250.0, 500.0, 1000.0, 2000.0, 3000.0, 4000.0, 6000.0, 8000.0, 12000.0,
+    let (results, sweep): (Vec<RunResult>, Vec<(RunResult, bool)>) = if a.rate == "max" {
+        const RATES: [f64; 10] = [
+            250.0, 500.0, 1000.0, 2000.0, 3000.0, 4000.0, 6000.0, 8000.0, 12000.0, 16000.0,
         ];
         let mut best = Vec::new();
         let mut all = Vec::new();
         for &t in &ts {
             let mut last_ok: Option<RunResult> = None;
+            let mut base_p50 = f64::INFINITY;
             for &rate in &RATES {
                 tag += 1;
                 let r = run_once(&a, t, rate, samples_for(rate), 0.0, tag)?;
-                if !a.json {
+                {
                     eprintln!(
                         "{:>8} {:>6} Hz: e2e p50 {:.1} p99 {:.1} max {:.1} µs, lost {}, achieved {:.0} Hz",
                         t.as_str(),
@@ -1417,8 +1423,11 @@ fn run_pipeline(a: PipelineArgs) -> Result<()> {
                         r.achieved_rate_hz
                     );
                 }
-                let ok = sustainable(&r, a.p99_limit_us);
-                all.push(r.clone());
+                if base_p50.is_infinite() {
+                    base_p50 = r.end_to_end.p50_us;
+                }
+                let ok = sustainable(&r, base_p50, a.p99_limit_us);
+                all.push((r.clone(), ok));
                 if !ok {
                     break;
                 }
@@ -1461,8 +1470,10 @@ fn run_pipeline(a: PipelineArgs) -> Result<()> {
         _ => None,
     };
     if a.json {
-        let primary = ice.or(sock).context("no sustainable rate found")?;
-        let mut v = primary.json();
+        let mut v = match ice.or(sock) {
+            Some(p) => p.json(),
+            None => json!({ "rate_hz": null, "note": "no step of the sweep was sustainable" }),
+        };
         if let (Some(_), Some(s)) = (ice, sock) {
             let mut b = s.json();
             b["serialization"] = json!("serde_json, u32 length prefix, Unix SOCK_STREAM");
@@ -1479,14 +1490,14 @@ fn run_pipeline(a: PipelineArgs) -> Result<()> {
             v["sweep"] = Value::Array(
                 sweep
                     .iter()
-                    .map(|r| {
+                    .map(|(r, ok)| {
                         json!({
                             "transport": r.transport.as_str(),
                             "rate_hz": r.rate_hz,
                             "achieved_rate_hz": round2(r.achieved_rate_hz),
                             "lost": r.lost(),
                             "end_to_end": r.end_to_end.json(),
-                            "sustainable": sustainable(r, a.p99_limit_us),
+                            "sustainable": ok,
                         })
                     })
                     .collect(),
