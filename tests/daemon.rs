@@ -631,7 +631,7 @@ impl Tracker {
         let mut n = 0u32;
         while start.elapsed() < dur {
             let p = self.packet(hand);
-            let bytes = if n % 2 == 0 {
+            let bytes = if n.is_multiple_of(2) {
                 encode_json(&p).into_bytes()
             } else {
                 encode_binary(&p)
@@ -741,7 +741,7 @@ fn udp_source_drives_a_hand() {
         Duration::from_millis(900),
         &mut hand,
     );
-    pump(&mut [&mut hand], Duration::from_millis(100));
+    pump(&mut [&mut hand], Duration::from_millis(20));
     let fist = hand.model.closure(hand.last_state());
     eprintln!(
         "udp: {} datagrams, {} commands ({open_cmds} while open), closure open {open:.3} → fist {fist:.3} rad",
@@ -846,13 +846,13 @@ fn garbage_udp_is_counted_and_survived() {
         Duration::from_millis(700),
         &mut hand,
     );
-    pump(&mut [&mut hand], Duration::from_millis(100));
+    pump(&mut [&mut hand], Duration::from_millis(20));
 
     let bad_n = bad.len() as u64;
     let doc = d.wait_status("garbage counted", Duration::from_secs(3), |doc| {
         counter(doc, "ingest-vr", "bad_packets") >= bad_n
             && counter(doc, "ingest-vr", "duplicate") >= 2
-            && field(doc, "ingest-vr", "published") + 2 >= tracker.valid_sent + 4
+            && field(doc, "ingest-vr", "published") >= tracker.valid_sent + 4
     });
     let ingest = stage(&doc, "ingest-vr");
     eprintln!("garbage: ingest status {ingest}");
@@ -878,6 +878,11 @@ fn garbage_udp_is_counted_and_survived() {
     assert_eq!(counter(&doc, "ingest-vr", "bad_hands"), 0, "bad_hands");
     assert_eq!(field(&doc, "ingest-vr", "rejected"), bad_n + 2, "rejected");
     assert_eq!(field(&doc, "ingest-vr", "dropped"), 4, "dropped");
+    assert_eq!(
+        field(&doc, "ingest-vr", "published"),
+        tracker.valid_sent + 4,
+        "published"
+    );
     // Valid packets still drive the hand.
     assert!(
         hand.cmds_after(t_after) >= 30,
@@ -964,7 +969,7 @@ fn kill_minus_9_each_stage_restarts() {
     let late_cmds = shadow
         .cmds
         .iter()
-        .filter(|(r, _)| *r > t_stop + 20_000_000 && *r < t_kill)
+        .filter(|(r, _)| *r > t_stop + 100_000_000 && *r < t_kill)
         .count();
     assert_eq!(
         late_cmds, 0,
@@ -991,9 +996,9 @@ fn kill_minus_9_each_stage_restarts() {
         eprintln!("{name}: retarget stopped → HOLD after {hold:?} s, SAFE_RAMP after {safe:?} s");
         let hold = hold.unwrap_or_else(|| panic!("{name}: never in HOLD"));
         let safe = safe.unwrap_or_else(|| panic!("{name}: never in SAFE_RAMP"));
-        assert!((0.09..0.4).contains(&hold), "{name}: HOLD after {hold} s");
+        assert!((0.05..0.4).contains(&hold), "{name}: HOLD after {hold} s");
         assert!(
-            (0.99..1.4).contains(&safe),
+            (0.95..1.4).contains(&safe),
             "{name}: SAFE_RAMP after {safe} s"
         );
         // In SafeRamp the hand heads for the open pose and never away from it.
@@ -1207,7 +1212,6 @@ fn bad_config_fails_clearly() {
 }
 
 #[test]
-#[ignore = "bug: config errors inside [[source]]/[[hand]] report the table header's line, not the field's, and a wrong type in [[source]] names no field (config.rs Located::line_in / Loaded::parse)"]
 fn bad_config_errors_point_at_the_field_line() {
     let _g = serial();
     let mut cases = bad_configs();

@@ -24,7 +24,7 @@ pub struct Config {
     #[serde(default)]
     pub daemon: DaemonSection,
     #[serde(default, rename = "source")]
-    pub sources: Vec<Spanned<SourceConfig>>,
+    pub sources: Vec<Spanned<SourceEntry>>,
     #[serde(default)]
     pub wrist: teleopd_wrist::WristMapConfig,
     #[serde(default, rename = "hand")]
@@ -75,36 +75,119 @@ pub enum SideName {
     Left,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SourceKind {
+    Synthetic,
+    File,
+    Udp,
+}
+
+/// A `[[source]]` table as written (flat, so errors keep their line numbers);
+/// [`SourceEntry::resolve`] checks it against its `kind`.
 #[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields, tag = "kind", rename_all = "lowercase")]
+#[serde(deny_unknown_fields)]
+pub struct SourceEntry {
+    pub kind: SourceKind,
+    pub name: Option<String>,
+    pub side: Option<SideName>,
+    pub rate_hz: Option<f64>,
+    pub seed: Option<u64>,
+    pub noise: Option<bool>,
+    pub path: Option<PathBuf>,
+    pub speed: Option<f64>,
+    pub r#loop: Option<bool>,
+    pub bind: Option<String>,
+}
+
+impl SourceEntry {
+    /// The typed source, or (key, problem) for the first key that does not fit the kind.
+    pub fn resolve(&self) -> Result<SourceConfig, (&'static str, String)> {
+        let only = |allowed: &[&str]| -> Result<(), (&'static str, String)> {
+            let given: [(&'static str, bool); 8] = [
+                ("side", self.side.is_some()),
+                ("rate_hz", self.rate_hz.is_some()),
+                ("seed", self.seed.is_some()),
+                ("noise", self.noise.is_some()),
+                ("path", self.path.is_some()),
+                ("speed", self.speed.is_some()),
+                ("loop", self.r#loop.is_some()),
+                ("bind", self.bind.is_some()),
+            ];
+            for (k, set) in given {
+                if set && !allowed.contains(&k) {
+                    return Err((
+                        k,
+                        format!(
+                            "not a setting of a {:?} source (it takes: {})",
+                            self.kind,
+                            allowed.join(", ")
+                        ),
+                    ));
+                }
+            }
+            Ok(())
+        };
+        Ok(match self.kind {
+            SourceKind::Synthetic => {
+                only(&["side", "rate_hz", "seed", "noise"])?;
+                SourceConfig::Synthetic {
+                    name: self.name.clone(),
+                    side: self.side.ok_or((
+                        "side",
+                        "a synthetic source needs `side = \"right\"` or `\"left\"`".to_string(),
+                    ))?,
+                    rate_hz: self.rate_hz.unwrap_or_else(rate_default),
+                    seed: self.seed.unwrap_or_else(seed_default),
+                    noise: self.noise.unwrap_or(true),
+                }
+            }
+            SourceKind::File => {
+                only(&["path", "speed", "loop"])?;
+                SourceConfig::File {
+                    name: self.name.clone(),
+                    path: self
+                        .path
+                        .clone()
+                        .ok_or(("path", "a file source needs `path`".to_string()))?,
+                    speed: self.speed.unwrap_or(1.0),
+                    r#loop: self.r#loop.unwrap_or(false),
+                }
+            }
+            SourceKind::Udp => {
+                only(&["bind", "rate_hz"])?;
+                SourceConfig::Udp {
+                    name: self.name.clone(),
+                    bind: self.bind.clone().unwrap_or_else(bind_default),
+                    rate_hz: self.rate_hz.unwrap_or_else(rate_default),
+                }
+            }
+        })
+    }
+}
+
+#[derive(Debug, Clone)]
 pub enum SourceConfig {
     /// Built-in gesture generator: smooth gestures, sensor-like noise, dropped frames.
     Synthetic {
         name: Option<String>,
         side: SideName,
-        #[serde(default = "rate_default")]
         rate_hz: f64,
-        #[serde(default = "seed_default")]
         seed: u64,
-        #[serde(default = "yes")]
         noise: bool,
     },
     /// JSON Lines landmark file (the `teleopd retarget` input format).
     File {
         name: Option<String>,
         path: PathBuf,
-        #[serde(default = "one")]
         speed: f64,
-        #[serde(default)]
         r#loop: bool,
     },
     /// VR tracker over UDP (docs/TRACKER_PROTOCOL.md).
     Udp {
         name: Option<String>,
-        #[serde(default = "bind_default")]
         bind: String,
         /// Control rate at which wrist poses are resampled and published (Hz).
-        #[serde(default = "rate_default")]
         rate_hz: f64,
     },
 }
@@ -117,9 +200,6 @@ fn seed_default() -> u64 {
 }
 fn yes() -> bool {
     true
-}
-fn one() -> f64 {
-    1.0
 }
 fn bind_default() -> String {
     format!("127.0.0.1:{}", teleopd_tracker_protocol::DEFAULT_PORT)
@@ -203,13 +283,16 @@ impl Located<'_> {
             + 1
     }
 
-    /// Line of `key = ` inside the table at `span`, else the table's first line.
+    /// Line of `key = ` in the table that starts at `span` (up to the next
+    /// table header), else the table's first line.
     fn line_in(&self, span: &Range<usize>, key: &str) -> usize {
         let start = span.start.min(self.text.len());
-        let end = span.end.min(self.text.len()).max(start);
         let mut offset = start;
-        for l in self.text[start..end].split_inclusive('\n') {
+        for (n, l) in self.text[start..].split_inclusive('\n').enumerate() {
             let t = l.trim_start();
+            if n > 0 && t.starts_with('[') {
+                break;
+            }
             if t.starts_with(key) && t[key.len()..].trim_start().starts_with('=') {
                 return self.line_of(offset);
             }
@@ -264,11 +347,19 @@ impl Loaded {
 
     /// Source names, in config order.
     pub fn source_names(&self) -> Vec<String> {
+        self.sources()
+            .iter()
+            .enumerate()
+            .map(|(i, s)| s.name(i))
+            .collect()
+    }
+
+    /// The typed sources (validated at load).
+    pub fn sources(&self) -> Vec<SourceConfig> {
         self.config
             .sources
             .iter()
-            .enumerate()
-            .map(|(i, s)| s.get_ref().name(i))
+            .filter_map(|s| s.get_ref().resolve().ok())
             .collect()
     }
 }
@@ -283,7 +374,10 @@ fn validate(c: &Config, loc: &Located) -> Result<()> {
     let mut names = HashSet::new();
     for (i, s) in c.sources.iter().enumerate() {
         let span = s.span();
-        let name = s.get_ref().name(i);
+        let source = s.get_ref().resolve().map_err(|(key, msg)| {
+            loc.err(loc.line_in(&span, key), &format!("source.{key}"), msg)
+        })?;
+        let name = source.name(i);
         if !names.insert(name.clone()) {
             return Err(loc.err(
                 loc.line_in(&span, "name"),
@@ -291,7 +385,7 @@ fn validate(c: &Config, loc: &Located) -> Result<()> {
                 format!("duplicate source name {name:?}"),
             ));
         }
-        match s.get_ref() {
+        match &source {
             SourceConfig::Synthetic { rate_hz, .. } | SourceConfig::Udp { rate_hz, .. }
                 if !(rate_hz.is_finite() && *rate_hz > 0.0 && *rate_hz <= 2000.0) =>
             {

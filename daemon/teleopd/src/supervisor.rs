@@ -66,6 +66,15 @@ struct Running {
     status: Option<StageStatus>,
     status_at: Option<Instant>,
     last_exit: Option<String>,
+    /// Totals of earlier incarnations, so counts survive restarts:
+    /// received, published, dropped, rejected, then the stage counters.
+    carried: [u64; 12],
+}
+
+/// Hand-stage counter slots that are gauges (lateness percentiles, watchdog
+/// state), not running totals: not summed across restarts.
+fn is_gauge(stage: &str, slot: usize) -> bool {
+    stage.starts_with("hand-") && slot >= hand::counter::LATENESS_P50_NS
 }
 
 pub struct RunOptions {
@@ -156,6 +165,7 @@ pub fn run(loaded: Loaded, opts: RunOptions) -> Result<()> {
             status: None,
             status_at: None,
             last_exit: None,
+            carried: [0; 12],
         });
     }
     let watchdog_usec = std::env::var("WATCHDOG_USEC")
@@ -193,7 +203,19 @@ pub fn run(loaded: Loaded, opts: RunOptions) -> Result<()> {
                 tracing::warn!(stage = %r.spec.name, "stage {how}; restarting in {:?}", r.backoff);
                 r.last_exit = Some(how);
                 r.child = None;
-                r.status = None;
+                if let Some(s) = r.status.take() {
+                    for (k, v) in [s.received, s.published, s.dropped, s.rejected]
+                        .into_iter()
+                        .enumerate()
+                    {
+                        r.carried[k] += v;
+                    }
+                    for (k, v) in s.counters.iter().enumerate() {
+                        if !is_gauge(&r.spec.name, k) {
+                            r.carried[4 + k] += v;
+                        }
+                    }
+                }
                 // The dead stage's node is only recognised as dead once reaped.
                 let (c, f) = bus.cleanup_dead_nodes();
                 if c + f > 0 {
@@ -327,9 +349,12 @@ fn shutdown(running: &mut [Running], grace: Duration) {
 fn stage_json(r: &Running) -> serde_json::Value {
     let s = r.status.as_ref();
     let lat = s.map(|s| s.latency);
-    let counters: HashMap<String, u64> = s
-        .map(|s| counter_names(&r.spec.name, &s.counters))
-        .unwrap_or_default();
+    let c = &r.carried;
+    let total = |k: usize, v: Option<u64>| v.unwrap_or(0) + c[k];
+    let mut counters = [0u64; 8];
+    for (k, slot) in counters.iter_mut().enumerate() {
+        *slot = s.map(|s| s.counters[k]).unwrap_or(0) + c[4 + k];
+    }
     json!({
         "name": r.spec.name,
         "up": r.child.is_some() && s.is_some(),
@@ -338,12 +363,12 @@ fn stage_json(r: &Running) -> serde_json::Value {
         "uptime_s": r.child.as_ref().map(|_| r.started.elapsed().as_secs_f64()),
         "last_exit": r.last_exit,
         "rate_hz": s.map(|s| s.rate_hz),
-        "received": s.map(|s| s.received),
-        "published": s.map(|s| s.published),
-        "dropped": s.map(|s| s.dropped),
-        "rejected": s.map(|s| s.rejected),
+        "received": total(0, s.map(|s| s.received)),
+        "published": total(1, s.map(|s| s.published)),
+        "dropped": total(2, s.map(|s| s.dropped)),
+        "rejected": total(3, s.map(|s| s.rejected)),
         "latency_us": lat.map(|l| json!({"samples": l.samples, "p50": l.p50_ns as f64 / 1e3, "p99": l.p99_ns as f64 / 1e3, "max": l.max_ns as f64 / 1e3})),
-        "counters": counters,
+        "counters": counter_names(&r.spec.name, &counters),
     })
 }
 

@@ -212,7 +212,7 @@ pub fn run(loaded: &Loaded, name: &str) -> Result<()> {
         .iter()
         .position(|n| n == name)
         .with_context(|| format!("no source named {name:?} in the config"))?;
-    let source = loaded.config.sources[index].get_ref().clone();
+    let source = loaded.sources()[index].clone();
     let mut ingest = Ingest::new(loaded, name)?;
     let mut mapper = WristMapper::new(loaded.config.wrist).context("[wrist] config")?;
     let result = match source {
@@ -271,15 +271,21 @@ fn run_synthetic(
     opts.rate_hz = rate_hz;
     let seq = GestureSequence::demo(opts);
     let period_ns = (1e9 / rate_hz) as u64;
-    let start = monotonic_ns();
-    let mut index: u64 = 0;
+    // Frame index = tick of the monotonic clock: a restarted source carries on
+    // the same gesture and sequence numbers, so downstream gap counters see
+    // exactly how many frames the outage cost.
+    let mut index: u64 = monotonic_ns() / period_ns + 1;
     tracing::info!(source = %ingest.name, side = side_name(s), rate_hz, "synthetic source running");
     loop {
-        let deadline = start + index * period_ns;
+        let deadline = index * period_ns;
         if sleep_until(&ingest.bus, deadline)? == Wake::Terminate {
             return Ok(());
         }
         let capture = monotonic_ns();
+        if capture > deadline + 2 * period_ns {
+            // Fell behind (suspended, overloaded): skip, don't burst.
+            index = capture / period_ns;
+        }
         match seq.observe(index, LandmarkFormat::MediapipeWorld) {
             Some(frame) => {
                 let lf = frame.to_landmark_frame();
