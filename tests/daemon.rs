@@ -154,6 +154,8 @@ impl Daemon {
         }
         let log = fs::File::create(dir.path().join("stderr.log")).expect("log file");
         daemon_env(&mut cmd, prefix, &run_dir);
+        // The demo records to ./sessions: keep recordings in the test's temp dir.
+        cmd.current_dir(dir.path());
         cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(log);
         let child = cmd.spawn().expect("starting teleopd run");
         Daemon {

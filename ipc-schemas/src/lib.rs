@@ -175,6 +175,9 @@ pub mod filter_outcome {
     pub const REJECTED_BAD_TIME_STEP: u8 = 3;
     pub const REJECTED_WRONG_LENGTH: u8 = 4;
     pub const UNFILTERED: u8 = 5;
+    /// The source reported no hand for this frame (a dropped tracker frame):
+    /// the previous command is republished unchanged.
+    pub const HELD_NO_INPUT: u8 = 6;
 }
 
 /// Retargeted joint targets for one hand spec, after the filter stages.

@@ -250,6 +250,7 @@ class filter_outcome:  # noqa: N801
     REJECTED_BAD_TIME_STEP = 3
     REJECTED_WRONG_LENGTH = 4
     UNFILTERED = 5
+    HELD_NO_INPUT = 6
 
 
 class command_kind:  # noqa: N801

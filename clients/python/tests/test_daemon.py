@@ -33,6 +33,7 @@ def daemon(tmp_path):
     proc = subprocess.Popen(
         [str(teleopd_bin()), "run", "--quiet", "--duration", "6"],
         env=env,
+        cwd=tmp_path,  # the demo records to ./sessions
         stdin=subprocess.DEVNULL,
         stdout=log,
         stderr=subprocess.STDOUT,

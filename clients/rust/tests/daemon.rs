@@ -75,6 +75,7 @@ impl Daemon {
             .args(["run", "--quiet", "--duration", &duration_s.to_string()])
             .env(PREFIX_ENV, prefix)
             .env("TELEOPD_RUNTIME_DIR", runtime.path())
+            .current_dir(runtime.path())
             .env_remove("TELEOPD_HAND_SPECS")
             .stdin(Stdio::null())
             .stdout(log.try_clone().expect("log file"))

@@ -29,6 +29,38 @@ pub struct Config {
     pub wrist: teleopd_wrist::WristMapConfig,
     #[serde(default, rename = "hand")]
     pub hands: Vec<Spanned<HandConfig>>,
+    #[serde(default)]
+    pub recorder: RecorderSection,
+}
+
+/// `[recorder]`: taps every stream into MCAP (docs/RECORDING.md).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecorderSection {
+    pub enabled: bool,
+    /// Directory for `<start time>.mcap` files (relative to the working directory).
+    pub dir: PathBuf,
+    /// zstd | lz4 | none.
+    pub compression: String,
+    /// Start a new file after this many MiB (0: never).
+    pub rotate_mib: u64,
+    /// Start a new file after this many seconds (0: never).
+    pub rotate_s: u64,
+    /// Also write Foxglove-native channels (transforms, landmark scene, ROS 2 JointState).
+    pub foxglove: bool,
+}
+
+impl Default for RecorderSection {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            dir: PathBuf::from("sessions"),
+            compression: "zstd".into(),
+            rotate_mib: 0,
+            rotate_s: 0,
+            foxglove: true,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Deserialize)]

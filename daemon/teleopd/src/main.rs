@@ -49,6 +49,19 @@ enum Command {
     },
     /// Check a config file and exit.
     Check { config: PathBuf },
+    /// Channels, message counts, rates, duration, gaps and the recorded config of an MCAP session.
+    Inspect {
+        file: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Rewrite a damaged MCAP file (e.g. after SIGKILL) into a valid indexed one; report what was lost.
+    Recover {
+        file: PathBuf,
+        /// Output file (default: FILE with `.recovered.mcap`).
+        #[arg(long, short)]
+        output: Option<PathBuf>,
+    },
     /// Retarget a landmark file (JSON Lines) to joint commands (JSON Lines).
     Retarget(cmd::retarget::RetargetArgs),
     /// Fit the linear mode from a calibration recording.
@@ -69,6 +82,7 @@ enum Command {
 
 #[derive(Debug, Subcommand)]
 enum StageKind {
+    Recorder,
     Ingest { source: String },
     Retarget,
     Hand { spec: String },
@@ -121,6 +135,22 @@ fn main() -> Result<()> {
             );
             Ok(())
         }
+        Command::Inspect { file, json } => {
+            let i = teleopd_recorder::inspect(&file)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&i)?);
+            } else {
+                println!("{i}");
+            }
+            Ok(())
+        }
+        Command::Recover { file, output } => {
+            let out = output.unwrap_or_else(|| file.with_extension("recovered.mcap"));
+            let report = teleopd_recorder::recover(&file, &out)?;
+            println!("{report}");
+            println!("wrote {}", out.display());
+            Ok(())
+        }
         Command::Retarget(a) => cmd::retarget::run(a),
         Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Bench(a) => cmd::bench::run(a),
@@ -140,6 +170,7 @@ fn main() -> Result<()> {
             logging::init();
             let loaded = config::Loaded::from_file(&config)?;
             match stage {
+                StageKind::Recorder => stage::recorder::run(&loaded),
                 StageKind::Ingest { source } => stage::ingest::run(&loaded, &source),
                 StageKind::Retarget => stage::retarget::run(&loaded),
                 StageKind::Hand { spec } => stage::hand::run(&loaded, &spec),

@@ -18,7 +18,7 @@ use teleopd_ipc_schemas::{StageStatus, service, stage_state};
 
 use crate::config::Loaded;
 use crate::hand_specs;
-use crate::stage::{hand, retarget};
+use crate::stage::{hand, recorder, retarget};
 
 /// One stage the supervisor owns.
 #[derive(Debug, Clone)]
@@ -29,9 +29,16 @@ pub struct StageSpec {
     pub args: Vec<String>,
 }
 
-/// Stages in start order: hands, then retarget, then sources. Shutdown is the reverse.
+/// Stages in start order: recorder, hands, retarget, then sources. Shutdown is the reverse.
 pub fn plan(loaded: &Loaded) -> Result<Vec<StageSpec>> {
     let mut stages = Vec::new();
+    // The recorder first (it must see every message) and so stopped last.
+    if loaded.config.recorder.enabled {
+        stages.push(StageSpec {
+            name: recorder::STAGE.into(),
+            args: vec!["recorder".into()],
+        });
+    }
     for h in &loaded.config.hands {
         let h = h.get_ref();
         if h.simulate {

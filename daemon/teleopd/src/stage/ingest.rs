@@ -152,6 +152,28 @@ impl Ingest {
         Some(hand)
     }
 
+    /// A frame the source lost: published as `valid = 0` so the stream stays
+    /// contiguous (sequence gaps then mean transport loss only) and the drop
+    /// is visible in recordings.
+    fn publish_lost(&mut self, s: Side, sequence: u64, capture_ns: u64) {
+        let msg = HandLandmarks {
+            header: Header::new(self.source, sequence, capture_ns, monotonic_ns()),
+            side: side_byte(s),
+            format: landmark_format::SYNTHETIC,
+            valid: 0,
+            _pad: 0,
+            tracker_status: tracker_status::HELD,
+            confidence: 0.0,
+            _pad2: 0,
+            points: [[0.0; 3]; 21],
+            wrist_position: [0.0; 3],
+            wrist_orientation: [0.0, 0.0, 0.0, 1.0],
+        };
+        if self.outlets(s).landmarks.send(&msg).is_err() {
+            self.metrics.dropped += 1;
+        }
+    }
+
     fn publish_wrist(
         &mut self,
         s: Side,
@@ -309,7 +331,10 @@ fn run_synthetic(
                     });
                 }
             }
-            None => ingest.metrics.counters[counter::DROPPED_FRAMES] += 1,
+            None => {
+                ingest.metrics.counters[counter::DROPPED_FRAMES] += 1;
+                ingest.publish_lost(s, index, capture);
+            }
         }
         ingest.publish_wrist(s, mapper, index, capture, capture);
         ingest.tick_status();

@@ -2,4 +2,5 @@
 pub mod hand;
 pub mod ingest;
 pub mod metrics;
+pub mod recorder;
 pub mod retarget;

@@ -53,6 +53,8 @@ struct Hand {
     force: u16,
     q: [f64; MAX_JOINTS],
     raw: [f64; MAX_JOINTS],
+    /// A command has gone out (so there is one to hold).
+    published: bool,
 }
 
 struct SideHands {
@@ -152,6 +154,7 @@ pub fn run(loaded: &Loaded) -> Result<()> {
             force: hc.force,
             q: [0.0; MAX_JOINTS],
             raw: [0.0; MAX_JOINTS],
+            published: false,
         };
         sides[si].hands.push(hand);
     }
@@ -168,9 +171,6 @@ pub fn run(loaded: &Loaded) -> Result<()> {
         for side in &mut sides {
             while let Some(msg) = side.inlet.try_recv()? {
                 metrics.received += 1;
-                if msg.valid == 0 {
-                    continue;
-                }
                 if let Some((src, seq)) = side.last_sequence
                     && src == msg.header.source_id
                     && msg.header.sequence > seq + 1
@@ -178,13 +178,36 @@ pub fn run(loaded: &Loaded) -> Result<()> {
                     metrics.counters[counter::SEQUENCE_GAPS] += msg.header.sequence - seq - 1;
                 }
                 side.last_sequence = Some((msg.header.source_id, msg.header.sequence));
-                process(side, &msg, &mut metrics);
+                if msg.valid == 0 {
+                    hold(side, &msg, &mut metrics);
+                } else {
+                    process(side, &msg, &mut metrics);
+                }
             }
         }
         metrics.report_if_due(&status, interval_ns, stage_state::RUNNING)?;
     }
     metrics.stopping(&status);
     Ok(())
+}
+
+/// The source lost this frame: republish each hand's last command under the
+/// frame's sequence number (no solve, filter state untouched).
+fn hold(side: &SideHands, msg: &HandLandmarks, metrics: &mut StageMetrics) {
+    for hand in &side.hands {
+        if hand.published {
+            publish(
+                hand,
+                msg,
+                filter_outcome::HELD_NO_INPUT,
+                f64::NAN,
+                0,
+                true,
+                0,
+                metrics,
+            );
+        }
+    }
 }
 
 fn process(side: &mut SideHands, msg: &HandLandmarks, metrics: &mut StageMetrics) {
@@ -258,13 +281,14 @@ fn process(side: &mut SideHands, msg: &HandLandmarks, metrics: &mut StageMetrics
         publish(
             hand,
             msg,
-            outcome,
+            outcome_byte(outcome),
             residual_mm,
             iterations,
             converged,
             solve_ns,
             metrics,
         );
+        hand.published = true;
     }
 }
 
@@ -272,7 +296,7 @@ fn process(side: &mut SideHands, msg: &HandLandmarks, metrics: &mut StageMetrics
 fn publish(
     hand: &Hand,
     msg: &HandLandmarks,
-    outcome: StepOutcome,
+    filter: u8,
     residual_mm: f64,
     iterations: u32,
     converged: bool,
@@ -287,7 +311,7 @@ fn publish(
         header,
         hand_spec: name,
         count: n as u32,
-        filter: outcome_byte(outcome),
+        filter,
         converged: u8::from(converged),
         _pad: 0,
         positions: hand.q,

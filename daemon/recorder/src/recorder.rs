@@ -1,0 +1,700 @@
+//! The MCAP writer.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use mcap::records::{MessageHeader, Metadata};
+use teleopd_ipc_schemas::{HandLandmarks, HandState, WristPose};
+
+use crate::codec::{self, Message};
+use crate::foxglove;
+use crate::{MessageKind, ServiceSpec};
+
+/// Chunk compression.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Compression {
+    None,
+    Lz4,
+    Zstd,
+}
+
+/// How to record.
+#[derive(Debug, Clone)]
+pub struct RecorderOptions {
+    /// Files are `<out_dir>/<base_name>-<n>.mcap`, n = 0, 1, ... per rotation.
+    pub base_name: String,
+    pub compression: Compression,
+    /// Uncompressed chunk size that closes a chunk (bytes).
+    pub chunk_size: u64,
+    /// The longest time data stays in an open chunk ([`Recorder::tick`] flushes).
+    pub flush_interval: Duration,
+    /// Start the next file when this one reaches this many bytes.
+    pub rotate_bytes: Option<u64>,
+    /// Start the next file after this long.
+    pub rotate_duration: Option<Duration>,
+    /// Also write the Foxglove channels (transforms, landmark scene, JointState).
+    pub foxglove_channels: bool,
+    /// The daemon config, attached as `(name, text)` with media type
+    /// `application/x-teleopd-config`.
+    pub config: Option<(String, Vec<u8>)>,
+    /// Further attachments (hand specs), `(name, bytes)`, media type `text/plain`.
+    pub attachments: Vec<(String, Vec<u8>)>,
+}
+
+impl Default for RecorderOptions {
+    fn default() -> Self {
+        Self {
+            base_name: "teleopd".into(),
+            // Measured (docs/RECORDING.md): for the bus streams zstd costs the
+            // same CPU as lz4 and halves the file; lz4 is cheaper for images.
+            compression: Compression::Zstd,
+            chunk_size: 1 << 20,
+            flush_interval: Duration::from_secs(1),
+            rotate_bytes: None,
+            rotate_duration: None,
+            foxglove_channels: true,
+            config: None,
+            attachments: Vec::new(),
+        }
+    }
+}
+
+/// The attachment media type of the daemon config.
+pub const CONFIG_MEDIA_TYPE: &str = "application/x-teleopd-config";
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    #[error("cannot create recording `{path}`: {source}")]
+    Create {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("writing recording `{path}`: {}", describe(source))]
+    Write {
+        path: PathBuf,
+        source: mcap::McapError,
+    },
+    #[error("service index {0} is out of range")]
+    BadService(usize),
+    #[error("service `{service}` records {expected:?}, not {got:?}")]
+    WrongKind {
+        service: String,
+        expected: MessageKind,
+        got: MessageKind,
+    },
+    #[error("the recorder stopped after an earlier error")]
+    Failed,
+}
+
+/// An mcap error with its cause (the OS error of an I/O failure).
+pub(crate) fn describe(e: &mcap::McapError) -> String {
+    match std::error::Error::source(e) {
+        Some(cause) => format!("{e}: {cause}"),
+        None => e.to_string(),
+    }
+}
+
+/// Sequence gaps seen on one channel.
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ChannelGaps {
+    pub service: String,
+    pub messages: u64,
+    /// Messages missing between consecutive sequences of one source.
+    pub gaps: u64,
+    /// Times a source's sequence went backwards (a restart or a replay).
+    pub resets: u64,
+    /// Missing messages per source id.
+    pub by_source: BTreeMap<u32, u64>,
+}
+
+/// What a finished recording wrote.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RecordingSummary {
+    pub files: Vec<PathBuf>,
+    pub messages: u64,
+    pub gaps: Vec<ChannelGaps>,
+}
+
+/// Position-tracking writer (the file's size so far).
+struct Counting<W> {
+    inner: W,
+    pos: Arc<AtomicU64>,
+}
+
+impl<W: Write> Write for Counting<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.pos.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl<W: Seek> Seek for Counting<W> {
+    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+        let p = self.inner.seek(pos)?;
+        self.pos.store(p, Ordering::Relaxed);
+        Ok(p)
+    }
+}
+
+type McapWriter = mcap::Writer<Counting<BufWriter<File>>>;
+
+struct Channels {
+    main: u16,
+    /// foxglove.FrameTransforms (wrist poses, landmarks).
+    tf: Option<u16>,
+    /// foxglove.SceneUpdate (landmarks).
+    scene: Option<u16>,
+    /// sensor_msgs/msg/JointState (hand states).
+    joint_state: Option<u16>,
+}
+
+struct Segment {
+    writer: McapWriter,
+    path: PathBuf,
+    pos: Arc<AtomicU64>,
+    channels: Vec<Channels>,
+    opened_ns: u64,
+    last_flush_ns: u64,
+    gaps: Vec<ChannelGaps>,
+}
+
+#[derive(Default, Clone)]
+struct SeqState {
+    last: BTreeMap<u32, u64>,
+}
+
+/// Writes bus messages into MCAP files. See `docs/RECORDING.md`.
+pub struct Recorder {
+    out_dir: PathBuf,
+    services: Vec<ServiceSpec>,
+    options: RecorderOptions,
+    session: BTreeMap<String, String>,
+    segment: Option<Segment>,
+    files: Vec<PathBuf>,
+    index: u32,
+    seq: Vec<SeqState>,
+    gaps: Vec<ChannelGaps>,
+    messages: u64,
+    failed: bool,
+}
+
+fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default()
+}
+
+/// `YYYY-MM-DDTHH:MM:SS.nnnnnnnnnZ` for Unix-epoch nanoseconds.
+pub(crate) fn utc_string(unix_ns: u128) -> String {
+    let secs = (unix_ns / 1_000_000_000) as i64;
+    let nanos = (unix_ns % 1_000_000_000) as u32;
+    let days = secs.div_euclid(86_400);
+    let sod = secs.rem_euclid(86_400);
+    // Howard Hinnant's civil_from_days.
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{nanos:09}Z",
+        sod / 3600,
+        sod % 3600 / 60,
+        sod % 60
+    )
+}
+
+impl Recorder {
+    /// Open `<out_dir>/<base_name>-0.mcap` (creating `out_dir`) with a channel
+    /// per service, and write the session metadata and attachments.
+    pub fn create(
+        out_dir: &Path,
+        services: &[ServiceSpec],
+        options: RecorderOptions,
+    ) -> Result<Self, RecorderError> {
+        std::fs::create_dir_all(out_dir).map_err(|source| RecorderError::Create {
+            path: out_dir.to_path_buf(),
+            source,
+        })?;
+        let wall = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .unwrap_or_default()
+            .as_nanos();
+        let mut session = BTreeMap::new();
+        session.insert("version".into(), env!("CARGO_PKG_VERSION").into());
+        session.insert("host".into(), hostname());
+        session.insert("pid".into(), std::process::id().to_string());
+        session.insert(
+            "schema_version".into(),
+            teleopd_ipc_schemas::SCHEMA_VERSION.to_string(),
+        );
+        session.insert("start_wall_time".into(), utc_string(wall));
+        session.insert("start_wall_time_unix_ns".into(), wall.to_string());
+        session.insert(
+            "start_monotonic_ns".into(),
+            teleopd_bus::monotonic_ns().to_string(),
+        );
+        session.insert("time_base".into(), "CLOCK_MONOTONIC ns".into());
+        if let Some((name, _)) = &options.config {
+            session.insert("config".into(), name.clone());
+        }
+        let mut r = Self {
+            out_dir: out_dir.to_path_buf(),
+            services: services.to_vec(),
+            options,
+            session,
+            segment: None,
+            files: Vec::new(),
+            index: 0,
+            seq: vec![SeqState::default(); services.len()],
+            gaps: services
+                .iter()
+                .map(|s| ChannelGaps {
+                    service: s.service.clone(),
+                    ..Default::default()
+                })
+                .collect(),
+            messages: 0,
+            failed: false,
+        };
+        r.open_segment(teleopd_bus::monotonic_ns())?;
+        Ok(r)
+    }
+
+    fn open_segment(&mut self, now_ns: u64) -> Result<(), RecorderError> {
+        let path = self
+            .out_dir
+            .join(format!("{}-{}.mcap", self.options.base_name, self.index));
+        let created = |source| RecorderError::Create {
+            path: path.clone(),
+            source,
+        };
+        let file = File::create(&path).map_err(created)?;
+        let pos = Arc::new(AtomicU64::new(0));
+        let counting = Counting {
+            inner: BufWriter::with_capacity(1 << 20, file),
+            pos: pos.clone(),
+        };
+        let compression = match self.options.compression {
+            Compression::None => None,
+            Compression::Lz4 => Some(mcap::Compression::Lz4),
+            Compression::Zstd => Some(mcap::Compression::Zstd),
+        };
+        let werr = |source| RecorderError::Write {
+            path: path.clone(),
+            source,
+        };
+        let mut writer = mcap::WriteOptions::new()
+            .profile("")
+            .library(format!("teleopd-recorder {}", env!("CARGO_PKG_VERSION")))
+            .compression(compression)
+            .compression_threads(0)
+            .chunk_size(Some(self.options.chunk_size))
+            .create(counting)
+            .map_err(werr)?;
+        let result = self.init_segment(&mut writer);
+        let channels = match result {
+            Ok(c) => c,
+            Err(source) => {
+                self.failed = true;
+                return Err(werr(source));
+            }
+        };
+        self.files.push(path.clone());
+        self.segment = Some(Segment {
+            writer,
+            path,
+            pos,
+            channels,
+            opened_ns: now_ns,
+            last_flush_ns: now_ns,
+            gaps: self
+                .services
+                .iter()
+                .map(|s| ChannelGaps {
+                    service: s.service.clone(),
+                    ..Default::default()
+                })
+                .collect(),
+        });
+        Ok(())
+    }
+
+    fn init_segment(&self, w: &mut McapWriter) -> Result<Vec<Channels>, mcap::McapError> {
+        let mut session = self.session.clone();
+        session.insert("file_index".into(), self.index.to_string());
+        w.write_metadata(&Metadata {
+            name: "teleopd.session".into(),
+            metadata: session,
+        })?;
+        let now = teleopd_bus::monotonic_ns();
+        if let Some((name, data)) = &self.options.config {
+            w.attach(&mcap::Attachment {
+                log_time: now,
+                create_time: now,
+                name: name.clone(),
+                media_type: CONFIG_MEDIA_TYPE.into(),
+                data: data.as_slice().into(),
+            })?;
+        }
+        for (name, data) in &self.options.attachments {
+            w.attach(&mcap::Attachment {
+                log_time: now,
+                create_time: now,
+                name: name.clone(),
+                media_type: "text/plain".into(),
+                data: data.as_slice().into(),
+            })?;
+        }
+        let mut schema_ids = BTreeMap::new();
+        for kind in MessageKind::ALL {
+            if self.services.iter().any(|s| s.kind == kind) {
+                let schema = serde_json::to_vec(&kind.json_schema()).expect("schema serialises");
+                schema_ids.insert(
+                    kind,
+                    w.add_schema(kind.schema_name(), "jsonschema", &schema)?,
+                );
+            }
+        }
+        let fox = self.options.foxglove_channels;
+        let needs = |k: &[MessageKind]| fox && self.services.iter().any(|s| k.contains(&s.kind));
+        let tf_schema = if needs(&[MessageKind::WristPose, MessageKind::HandLandmarks]) {
+            Some(w.add_schema(
+                "foxglove.FrameTransforms",
+                "jsonschema",
+                foxglove::FRAME_TRANSFORMS_SCHEMA.as_bytes(),
+            )?)
+        } else {
+            None
+        };
+        let scene_schema = if needs(&[MessageKind::HandLandmarks]) {
+            Some(w.add_schema(
+                "foxglove.SceneUpdate",
+                "jsonschema",
+                foxglove::SCENE_UPDATE_SCHEMA.as_bytes(),
+            )?)
+        } else {
+            None
+        };
+        let js_schema = if needs(&[MessageKind::HandState]) {
+            Some(w.add_schema(
+                "sensor_msgs/msg/JointState",
+                "ros2msg",
+                foxglove::JOINT_STATE_MSG.as_bytes(),
+            )?)
+        } else {
+            None
+        };
+        let mut out = Vec::with_capacity(self.services.len());
+        for s in &self.services {
+            let mut meta = BTreeMap::new();
+            meta.insert("teleopd.type".into(), s.kind.type_name().into());
+            let main = w.add_channel(schema_ids[&s.kind], &s.service, "json", &meta)?;
+            let mut c = Channels {
+                main,
+                tf: None,
+                scene: None,
+                joint_state: None,
+            };
+            let derived = |w: &mut McapWriter, schema: Option<u16>, suffix: &str, enc: &str| {
+                let mut meta = BTreeMap::new();
+                meta.insert("teleopd.derived_from".into(), s.service.clone());
+                w.add_channel(
+                    schema.expect("schema registered"),
+                    &format!("{}/{suffix}", s.service),
+                    enc,
+                    &meta,
+                )
+            };
+            if fox {
+                match s.kind {
+                    MessageKind::WristPose => c.tf = Some(derived(w, tf_schema, "tf", "json")?),
+                    MessageKind::HandLandmarks => {
+                        c.tf = Some(derived(w, tf_schema, "tf", "json")?);
+                        c.scene = Some(derived(w, scene_schema, "scene", "json")?);
+                    }
+                    MessageKind::HandState => {
+                        c.joint_state = Some(derived(w, js_schema, "joint_state", "cdr")?)
+                    }
+                    _ => {}
+                }
+            }
+            out.push(c);
+        }
+        Ok(out)
+    }
+
+    /// Record `msg` from service `service` (an index into the services given
+    /// to [`Recorder::create`]), received now.
+    pub fn record<T: Message>(&mut self, service: usize, msg: &T) -> Result<(), RecorderError> {
+        self.record_at(service, msg, teleopd_bus::monotonic_ns())
+    }
+
+    /// Record `msg` with an explicit receipt time (CLOCK_MONOTONIC ns).
+    pub fn record_at<T: Message>(
+        &mut self,
+        service: usize,
+        msg: &T,
+        log_time_ns: u64,
+    ) -> Result<(), RecorderError> {
+        if self.failed {
+            return Err(RecorderError::Failed);
+        }
+        let spec = self
+            .services
+            .get(service)
+            .ok_or(RecorderError::BadService(service))?;
+        if spec.kind != T::KIND {
+            return Err(RecorderError::WrongKind {
+                service: spec.service.clone(),
+                expected: spec.kind,
+                got: T::KIND,
+            });
+        }
+        self.rotate_if_due(log_time_ns)?;
+        self.count_gap(service, msg.header());
+        let h = msg.header();
+        let header = |channel_id| MessageHeader {
+            channel_id,
+            sequence: h.sequence as u32,
+            log_time: log_time_ns,
+            publish_time: h.capture_time_ns,
+        };
+        let seg = self.segment.as_mut().expect("a segment is open");
+        let ch = &seg.channels[service];
+        let result = (|| {
+            seg.writer
+                .write_to_known_channel(&header(ch.main), &codec::encode(msg))?;
+            let any: &dyn std::any::Any = msg;
+            if let Some(w) = any.downcast_ref::<WristPose>()
+                && let Some(tf) = ch.tf
+            {
+                seg.writer
+                    .write_to_known_channel(&header(tf), &foxglove::wrist_transform(w))?;
+            }
+            if let Some(l) = any.downcast_ref::<HandLandmarks>() {
+                if let Some(tf) = ch.tf {
+                    seg.writer
+                        .write_to_known_channel(&header(tf), &foxglove::landmarks_transform(l))?;
+                }
+                if let Some(sc) = ch.scene {
+                    seg.writer
+                        .write_to_known_channel(&header(sc), &foxglove::landmarks_scene(l))?;
+                }
+            }
+            if let Some(s) = any.downcast_ref::<HandState>()
+                && let Some(js) = ch.joint_state
+            {
+                let names = &self.services[service].joint_names;
+                seg.writer
+                    .write_to_known_channel(&header(js), &foxglove::joint_state_cdr(s, names))?;
+            }
+            Ok(())
+        })();
+        self.messages += 1;
+        result.map_err(|source| self.fail(source))
+    }
+
+    /// Write raw bytes to an extra, schema-less channel (created on first use in
+    /// the current file). For streams the codec does not know (benchmarks, images).
+    pub fn write_raw(
+        &mut self,
+        topic: &str,
+        encoding: &str,
+        sequence: u32,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        data: &[u8],
+    ) -> Result<(), RecorderError> {
+        if self.failed {
+            return Err(RecorderError::Failed);
+        }
+        self.rotate_if_due(log_time_ns)?;
+        let seg = self.segment.as_mut().expect("a segment is open");
+        let result = seg
+            .writer
+            .add_channel(0, topic, encoding, &BTreeMap::new())
+            .and_then(|channel_id| {
+                seg.writer.write_to_known_channel(
+                    &MessageHeader {
+                        channel_id,
+                        sequence,
+                        log_time: log_time_ns,
+                        publish_time: publish_time_ns,
+                    },
+                    data,
+                )
+            });
+        self.messages += 1;
+        result.map_err(|source| self.fail(source))
+    }
+
+    fn fail(&mut self, source: mcap::McapError) -> RecorderError {
+        self.failed = true;
+        let path = self
+            .segment
+            .as_ref()
+            .map(|s| s.path.clone())
+            .unwrap_or_default();
+        RecorderError::Write { path, source }
+    }
+
+    fn count_gap(&mut self, service: usize, h: &teleopd_ipc_schemas::Header) {
+        let last = self.seq[service].last.insert(h.source_id, h.sequence);
+        let (gap, reset) = match last {
+            Some(prev) if h.sequence > prev => (h.sequence - prev - 1, false),
+            Some(_) => (0, true),
+            None => (0, false),
+        };
+        let seg = self.segment.as_mut().expect("a segment is open");
+        for g in [&mut self.gaps[service], &mut seg.gaps[service]] {
+            g.messages += 1;
+            g.gaps += gap;
+            g.resets += u64::from(reset);
+            if gap > 0 {
+                *g.by_source.entry(h.source_id).or_default() += gap;
+            }
+        }
+    }
+
+    fn rotate_if_due(&mut self, now_ns: u64) -> Result<(), RecorderError> {
+        let seg = self.segment.as_ref().expect("a segment is open");
+        let by_size = self
+            .options
+            .rotate_bytes
+            .is_some_and(|b| seg.writer_pos() >= b);
+        let by_time = self
+            .options
+            .rotate_duration
+            .is_some_and(|d| now_ns.saturating_sub(seg.opened_ns) >= d.as_nanos() as u64);
+        if by_size || by_time {
+            self.close_segment()?;
+            self.index += 1;
+            self.open_segment(now_ns)?;
+        }
+        Ok(())
+    }
+
+    fn close_segment(&mut self) -> Result<(), RecorderError> {
+        let Some(mut seg) = self.segment.take() else {
+            return Ok(());
+        };
+        let werr = |source| RecorderError::Write {
+            path: seg.path.clone(),
+            source,
+        };
+        let result = seg
+            .writer
+            .write_metadata(&gaps_metadata(&seg.gaps))
+            .and_then(|_| seg.writer.finish().map(|_| ()));
+        if let Err(e) = result {
+            self.failed = true;
+            return Err(werr(e));
+        }
+        let mut inner = seg.writer.into_inner().inner;
+        inner.flush().map_err(|e| {
+            self.failed = true;
+            werr(e.into())
+        })
+    }
+
+    /// Call periodically (the run loop does after every wake): closes the open
+    /// chunk and flushes the file when `flush_interval` has passed, and rotates
+    /// by duration even when no messages arrive.
+    pub fn tick(&mut self) -> Result<(), RecorderError> {
+        if self.failed {
+            return Err(RecorderError::Failed);
+        }
+        let now = teleopd_bus::monotonic_ns();
+        self.rotate_if_due(now)?;
+        let seg = self.segment.as_mut().expect("a segment is open");
+        if now.saturating_sub(seg.last_flush_ns) >= self.options.flush_interval.as_nanos() as u64 {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Close the open chunk and flush it to the file now.
+    pub fn flush(&mut self) -> Result<(), RecorderError> {
+        if self.failed {
+            return Err(RecorderError::Failed);
+        }
+        let seg = self.segment.as_mut().expect("a segment is open");
+        seg.last_flush_ns = teleopd_bus::monotonic_ns();
+        let r = seg.writer.flush();
+        r.map_err(|source| self.fail(source))
+    }
+
+    /// Sequence gaps per service since the session started.
+    pub fn gaps(&self) -> &[ChannelGaps] {
+        &self.gaps
+    }
+
+    /// The files written so far (the last is open).
+    pub fn files(&self) -> &[PathBuf] {
+        &self.files
+    }
+
+    pub fn services(&self) -> &[ServiceSpec] {
+        &self.services
+    }
+
+    /// Messages recorded (bus messages and raw writes, not derived channels).
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
+    /// Write the gaps metadata, the summary and footer, and close the file.
+    pub fn finish(mut self) -> Result<RecordingSummary, RecorderError> {
+        if !self.failed {
+            self.close_segment()?;
+        }
+        Ok(RecordingSummary {
+            files: std::mem::take(&mut self.files),
+            messages: self.messages,
+            gaps: std::mem::take(&mut self.gaps),
+        })
+    }
+}
+
+impl Segment {
+    /// Bytes handed to the file so far (the open chunk is counted when it closes).
+    fn writer_pos(&self) -> u64 {
+        self.pos.load(Ordering::Relaxed)
+    }
+}
+
+/// The `teleopd.gaps` metadata record: per topic, `messages=<n> gaps=<n>
+/// resets=<n>` plus `<topic>#<source_id>` = missing messages of that source.
+pub(crate) fn gaps_metadata(gaps: &[ChannelGaps]) -> Metadata {
+    let mut metadata = BTreeMap::new();
+    for g in gaps {
+        metadata.insert(
+            g.service.clone(),
+            format!(
+                "messages={} gaps={} resets={}",
+                g.messages, g.gaps, g.resets
+            ),
+        );
+        for (src, n) in &g.by_source {
+            metadata.insert(format!("{}#{src:08x}", g.service), n.to_string());
+        }
+    }
+    Metadata {
+        name: "teleopd.gaps".into(),
+        metadata,
+    }
+}

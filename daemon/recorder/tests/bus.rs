@@ -1,0 +1,76 @@
+//! run_recorder over real iceoryx2 services (in-process publisher thread;
+//! service names carry the pid so parallel runs do not meet).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use teleopd_bus::{Bus, monotonic_ns};
+use teleopd_ipc_schemas::{HandState, Header, Name, StageStatus};
+use teleopd_recorder::{Message, MessageKind, RecorderOptions, ServiceSpec, inspect, run_recorder};
+
+#[test]
+fn records_bus_services_and_counts_gaps() {
+    let pid = std::process::id();
+    let state_svc = format!("test-recorder-{pid}/right/sim/state");
+    let status_svc = format!("test-recorder-{pid}/stage/sim/status");
+    let services = vec![
+        ServiceSpec::new(&state_svc, MessageKind::HandState),
+        ServiceSpec::new(&status_svc, MessageKind::StageStatus),
+    ];
+    let bus = Bus::new(&format!("test-recorder-{pid}")).unwrap();
+    let ready = Arc::new(AtomicBool::new(false));
+    let publisher = {
+        let ready = ready.clone();
+        let (state_svc, status_svc) = (state_svc.clone(), status_svc.clone());
+        std::thread::spawn(move || {
+            let bus = Bus::new(&format!("test-recorder-pub-{pid}")).unwrap();
+            let states = bus.outlet::<HandState>(&state_svc).unwrap();
+            let status = bus.outlet::<StageStatus>(&status_svc).unwrap();
+            while !ready.load(Ordering::Acquire) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            for seq in 0..200u64 {
+                if seq == 50 {
+                    continue; // a gap
+                }
+                let t = monotonic_ns();
+                let mut m = HandState::zeroed();
+                m.header = Header::new(7, seq, t, t);
+                m.hand_spec = Name::new("sim");
+                m.count = 2;
+                m.position[0] = seq as f64;
+                states.send(&m).unwrap();
+                if seq % 50 == 0 {
+                    let mut s = StageStatus::zeroed();
+                    s.header = Header::new(8, seq / 50, t, t);
+                    status.send(&s).unwrap();
+                }
+                std::thread::sleep(Duration::from_micros(1000));
+            }
+        })
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let start = Instant::now();
+    let mut gaps = 0;
+    let summary = run_recorder(
+        &bus,
+        &services,
+        dir.path(),
+        RecorderOptions::default(),
+        |rec| {
+            ready.store(true, Ordering::Release);
+            gaps = rec.gaps()[0].gaps;
+            rec.messages() < 199 + 3 && start.elapsed() < Duration::from_secs(10)
+        },
+    )
+    .unwrap();
+    publisher.join().unwrap();
+    assert_eq!(summary.messages, 199 + 3, "{summary:?}");
+    assert_eq!(summary.gaps[0].gaps, 1);
+    assert_eq!(gaps, 1);
+    let i = inspect(&summary.files[0]).unwrap();
+    let state = i.channels.iter().find(|c| c.topic == state_svc).unwrap();
+    assert_eq!(state.messages, 199);
+    assert_eq!(i.gaps[&state_svc], "messages=199 gaps=1 resets=0");
+}

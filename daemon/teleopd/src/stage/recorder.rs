@@ -1,0 +1,192 @@
+//! The recorder stage: subscribes to every stream the configured pipeline
+//! publishes and writes them to MCAP with `teleopd_recorder`. It is started
+//! before the sources (so it sees every message) and stopped last.
+
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result};
+use teleopd_bus::{Bus, monotonic_ns};
+use teleopd_hand_spec::JointKind;
+use teleopd_ipc_schemas::{StageStatus, service, stage_state};
+use teleopd_recorder::{Compression, MessageKind, RecorderOptions, ServiceSpec, run_recorder};
+
+use crate::config::Loaded;
+use crate::hand_specs;
+use crate::stage::metrics::StageMetrics;
+use crate::supervisor;
+
+pub const STAGE: &str = "recorder";
+
+/// Counter slots in this stage's `StageStatus::counters`.
+pub mod counter {
+    pub const MESSAGES: usize = 0;
+    pub const GAPS: usize = 1;
+    pub const FILES: usize = 2;
+    pub const SEQUENCE_RESETS: usize = 3;
+}
+
+/// Every service the configured pipeline publishes, with its message type.
+pub fn services(loaded: &Loaded) -> Result<Vec<ServiceSpec>> {
+    let mut out = Vec::new();
+    let mut sides = Vec::new();
+    for h in &loaded.config.hands {
+        let spec = hand_specs::load(&h.get_ref().spec)?;
+        let side = spec.side.as_str();
+        if !sides.contains(&side) {
+            sides.push(side);
+        }
+        let dofs: Vec<String> = spec.dofs.iter().map(|d| d.name.clone()).collect();
+        let joints: Vec<String> = spec
+            .joints
+            .iter()
+            .filter(|j| j.kind == JointKind::Revolute)
+            .map(|j| j.name.clone())
+            .collect();
+        out.push(
+            ServiceSpec::new(
+                service::targets(side, &spec.family),
+                MessageKind::JointTargets,
+            )
+            .with_joint_names(dofs.clone()),
+        );
+        out.push(
+            ServiceSpec::new(
+                service::command(side, &spec.family),
+                MessageKind::HandCommand,
+            )
+            .with_joint_names(dofs),
+        );
+        if h.get_ref().simulate {
+            out.push(
+                ServiceSpec::new(service::state(side, &spec.family), MessageKind::HandState)
+                    .with_joint_names(joints),
+            );
+        }
+    }
+    for side in sides {
+        out.push(ServiceSpec::new(
+            service::landmarks(side),
+            MessageKind::HandLandmarks,
+        ));
+        out.push(ServiceSpec::new(
+            service::wrist_pose(side),
+            MessageKind::WristPose,
+        ));
+    }
+    for s in supervisor::plan(loaded)? {
+        if s.name != STAGE {
+            out.push(ServiceSpec::new(
+                service::stage_status(&s.name),
+                MessageKind::StageStatus,
+            ));
+        }
+    }
+    Ok(out)
+}
+
+/// `YYYY-MM-DDTHH-MM-SSZ` for file names (UTC; no time-zone database needed).
+pub fn utc_stamp(t: SystemTime) -> String {
+    let secs = t
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0) as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil-from-days (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}-{:02}-{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+pub fn run(loaded: &Loaded) -> Result<()> {
+    let rc = &loaded.config.recorder;
+    let bus = Bus::new(STAGE)?;
+    let status = bus.outlet::<StageStatus>(&service::stage_status(STAGE))?;
+    let mut metrics = StageMetrics::new(STAGE);
+    let interval_ns = loaded.config.daemon.status_interval_ms * 1_000_000;
+    let services = services(loaded)?;
+    let mut attachments = Vec::new();
+    for h in &loaded.config.hands {
+        let spec = hand_specs::load(&h.get_ref().spec)?;
+        let text = hand_specs::text(&h.get_ref().spec)?;
+        attachments.push((format!("hand-specs/{}.toml", spec.name), text.into_bytes()));
+    }
+    let options = RecorderOptions {
+        base_name: utc_stamp(SystemTime::now()),
+        compression: match rc.compression.as_str() {
+            "lz4" => Compression::Lz4,
+            "none" => Compression::None,
+            _ => Compression::Zstd,
+        },
+        rotate_bytes: (rc.rotate_mib > 0).then_some(rc.rotate_mib << 20),
+        rotate_duration: (rc.rotate_s > 0).then(|| Duration::from_secs(rc.rotate_s)),
+        foxglove_channels: rc.foxglove,
+        config: Some(("teleopd.toml".into(), loaded.text.clone().into_bytes())),
+        attachments,
+        ..RecorderOptions::default()
+    };
+    std::fs::create_dir_all(&rc.dir)
+        .with_context(|| format!("creating recording directory {}", rc.dir.display()))?;
+    metrics.report(&status, stage_state::RUNNING, monotonic_ns())?;
+    let result = run_recorder(&bus, &services, &rc.dir, options, |rec| {
+        let gaps: u64 = rec.gaps().iter().map(|g| g.gaps).sum();
+        let resets: u64 = rec.gaps().iter().map(|g| g.resets).sum();
+        metrics.received = rec.messages();
+        metrics.published = rec.messages();
+        metrics.dropped = gaps;
+        metrics.counters[counter::MESSAGES] = rec.messages();
+        metrics.counters[counter::GAPS] = gaps;
+        metrics.counters[counter::FILES] = rec.files().len() as u64;
+        metrics.counters[counter::SEQUENCE_RESETS] = resets;
+        let _ = metrics.report_if_due(&status, interval_ns, stage_state::RUNNING);
+        true
+    });
+    metrics.stopping(&status);
+    match result {
+        Ok(summary) => {
+            tracing::info!(files = ?summary.files, messages = summary.messages, "recording closed");
+            Ok(())
+        }
+        Err(e) => {
+            // Disk full or an unwritable path: recording stops, the pipeline
+            // keeps running. Stay up (idle) so the supervisor does not restart us.
+            tracing::error!("recording stopped: {e}");
+            loop {
+                if bus.wait(&[], Duration::from_millis(500))? == teleopd_bus::Wake::Terminate {
+                    return Ok(());
+                }
+                metrics.counters[counter::FILES] = 0;
+                let _ = metrics.report_if_due(&status, interval_ns, stage_state::RUNNING);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_stamps() {
+        assert_eq!(utc_stamp(UNIX_EPOCH), "1970-01-01T00-00-00Z");
+        assert_eq!(
+            utc_stamp(UNIX_EPOCH + Duration::from_secs(1_797_262_496)),
+            "2026-12-14T15-34-56Z"
+        );
+        assert_eq!(
+            utc_stamp(UNIX_EPOCH + Duration::from_secs(951_782_400)),
+            "2000-02-29T00-00-00Z"
+        );
+    }
+}
