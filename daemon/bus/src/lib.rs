@@ -67,6 +67,9 @@ pub const QOS: Qos = Qos {
     max_nodes: 32,
 };
 
+/// Nap length while waiting out a sub-millisecond timeout tail.
+const SUB_MS_NAP: Duration = Duration::from_micros(100);
+
 /// What a wait ended with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Wake {
@@ -242,12 +245,16 @@ impl Bus {
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, whole_ms)
             .map_err(|e| BusError::Wait(format!("{e:?}")))?;
         drop(guards);
-        if result == WaitSetRunResult::AllEventsHandled && !inlets.iter().any(|i| i.has_data()) {
-            let now = std::time::Instant::now();
-            // Only the sub-millisecond tail: an early wake-up without data
-            // (a stray notification) must not turn into a long blind sleep.
-            if now < deadline && deadline - now < Duration::from_millis(1) {
-                std::thread::sleep(deadline - now);
+        if result == WaitSetRunResult::AllEventsHandled {
+            // Only the sub-millisecond tail, in short naps that still notice
+            // arriving data (a blind sleep would delay a command by up to 1 ms).
+            // An early wake-up without data (a stray notification) ends the wait.
+            loop {
+                let now = std::time::Instant::now();
+                if now >= deadline || deadline - now >= Duration::from_millis(1) || inlets.iter().any(|i| i.has_data()) {
+                    break;
+                }
+                std::thread::sleep((deadline - now).min(SUB_MS_NAP));
             }
         }
         for i in inlets {
