@@ -16,25 +16,7 @@ use teleopd_ipc_schemas::{
 
 use crate::ClientError;
 
-/// The shipped specs, embedded like the daemon's, so names resolve from any directory.
-const BUILTIN: [(&str, &str); 4] = [
-    (
-        "shadow_right",
-        include_str!("../../../hand-specs/shadow_right.toml"),
-    ),
-    (
-        "shadow_left",
-        include_str!("../../../hand-specs/shadow_left.toml"),
-    ),
-    (
-        "inspire_right",
-        include_str!("../../../hand-specs/inspire_right.toml"),
-    ),
-    (
-        "inspire_left",
-        include_str!("../../../hand-specs/inspire_left.toml"),
-    ),
-];
+use teleopd_hand_spec::BUILTIN;
 
 /// Load the hand spec a message names (`hand_spec` field, e.g. `shadow_right`):
 /// `$TELEOPD_HAND_SPECS/<name>.toml` if present (as the daemon does), else the

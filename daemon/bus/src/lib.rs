@@ -67,6 +67,10 @@ pub const QOS: Qos = Qos {
     max_nodes: 32,
 };
 
+type PubSub<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+type EventService = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
 /// Nap length while waiting out a sub-millisecond timeout tail.
 const SUB_MS_NAP: Duration = Duration::from_micros(100);
 
@@ -131,10 +135,11 @@ impl Bus {
         &self.node
     }
 
-    pub fn outlet<T: Debug + ZeroCopySend + Copy + 'static>(
+    /// Open (or create) a stream's pub-sub service and its paired event service, with [`QOS`].
+    fn open<T: Debug + ZeroCopySend + Copy + 'static>(
         &self,
         service: &str,
-    ) -> Result<Outlet<T>, BusError> {
+    ) -> Result<(PubSub<T>, EventService), BusError> {
         let name = ServiceName::new(service).map_err(|e| service_err(service, e))?;
         let ps = self
             .node
@@ -154,6 +159,14 @@ impl Bus {
             .max_nodes(QOS.max_nodes)
             .open_or_create()
             .map_err(|e| service_err(service, e))?;
+        Ok((ps, ev))
+    }
+
+    pub fn outlet<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        service: &str,
+    ) -> Result<Outlet<T>, BusError> {
+        let (ps, ev) = self.open::<T>(service)?;
         Ok(Outlet {
             publisher: ps
                 .publisher_builder()
@@ -171,25 +184,7 @@ impl Bus {
         &self,
         service: &str,
     ) -> Result<Inlet<T>, BusError> {
-        let name = ServiceName::new(service).map_err(|e| service_err(service, e))?;
-        let ps = self
-            .node
-            .service_builder(&name)
-            .publish_subscribe::<T>()
-            .history_size(QOS.history)
-            .subscriber_max_buffer_size(QOS.buffer)
-            .max_publishers(QOS.max_publishers)
-            .max_subscribers(QOS.max_subscribers)
-            .max_nodes(QOS.max_nodes)
-            .open_or_create()
-            .map_err(|e| service_err(service, e))?;
-        let ev = self
-            .node
-            .service_builder(&name)
-            .event()
-            .max_nodes(QOS.max_nodes)
-            .open_or_create()
-            .map_err(|e| service_err(service, e))?;
+        let (ps, ev) = self.open::<T>(service)?;
         Ok(Inlet {
             subscriber: ps
                 .subscriber_builder()
@@ -251,7 +246,10 @@ impl Bus {
             // An early wake-up without data (a stray notification) ends the wait.
             loop {
                 let now = std::time::Instant::now();
-                if now >= deadline || deadline - now >= Duration::from_millis(1) || inlets.iter().any(|i| i.has_data()) {
+                if now >= deadline
+                    || deadline - now >= Duration::from_millis(1)
+                    || inlets.iter().any(|i| i.has_data())
+                {
                     break;
                 }
                 std::thread::sleep((deadline - now).min(SUB_MS_NAP));

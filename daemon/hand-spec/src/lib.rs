@@ -16,6 +16,32 @@ use std::path::{Path, PathBuf};
 
 pub use urdf::UrdfJoint;
 
+/// The shipped specs (`hand-specs/*.toml`), embedded so every binary and
+/// client resolves them by name from any directory.
+pub const BUILTIN: [(&str, &str); 4] = [
+    (
+        "shadow_right",
+        include_str!("../../../hand-specs/shadow_right.toml"),
+    ),
+    (
+        "shadow_left",
+        include_str!("../../../hand-specs/shadow_left.toml"),
+    ),
+    (
+        "inspire_right",
+        include_str!("../../../hand-specs/inspire_right.toml"),
+    ),
+    (
+        "inspire_left",
+        include_str!("../../../hand-specs/inspire_left.toml"),
+    ),
+];
+
+/// The text of a shipped spec by name.
+pub fn builtin_text(name: &str) -> Option<&'static str> {
+    BUILTIN.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
+}
+
 /// Most joints a spec may have (links and fixed frames are not limited).
 pub const MAX_DOF: usize = 32;
 

@@ -7,24 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use teleopd_hand_spec::HandSpec;
 
-pub const BUILTIN: [(&str, &str); 4] = [
-    (
-        "shadow_right",
-        include_str!("../../../hand-specs/shadow_right.toml"),
-    ),
-    (
-        "shadow_left",
-        include_str!("../../../hand-specs/shadow_left.toml"),
-    ),
-    (
-        "inspire_right",
-        include_str!("../../../hand-specs/inspire_right.toml"),
-    ),
-    (
-        "inspire_left",
-        include_str!("../../../hand-specs/inspire_left.toml"),
-    ),
-];
+pub use teleopd_hand_spec::BUILTIN;
 
 /// Load `name_or_path`: a path to a `.toml` spec, or the name of a spec in
 /// `$TELEOPD_HAND_SPECS` or among the embedded ones.
