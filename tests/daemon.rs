@@ -697,7 +697,7 @@ fn demo_pipeline_delivers_commands_to_both_hands() {
             s.last_command_sequence
         );
     }
-    let doc = d.wait_all_up(4);
+    let doc = d.wait_all_up(5);
     for name in [
         "hand-shadow_right",
         "hand-inspire_right",
@@ -725,7 +725,7 @@ fn udp_source_drives_a_hand() {
     let prefix = unique_prefix("udp");
     let port = free_udp_port();
     let mut d = Daemon::start(&prefix, Some(&udp_config(port, "inspire_right")));
-    d.wait_all_up(3);
+    d.wait_all_up(4);
     let bus = observer(&prefix);
     let mut hand = Obs::new(&bus, "inspire_right");
     let mut tracker = Tracker::new(port);
@@ -788,7 +788,7 @@ fn garbage_udp_is_counted_and_survived() {
     let prefix = unique_prefix("junk");
     let port = free_udp_port();
     let mut d = Daemon::start(&prefix, Some(&udp_config(port, "inspire_right")));
-    let doc = d.wait_all_up(3);
+    let doc = d.wait_all_up(4);
     let ingest_pid = stage_pid(&doc, "ingest-vr");
     let bus = observer(&prefix);
     let mut hand = Obs::new(&bus, "inspire_right");
@@ -908,7 +908,7 @@ fn kill_minus_9_each_stage_restarts() {
     let _g = serial();
     let prefix = unique_prefix("kill");
     let mut d = Daemon::start(&prefix, Some(&demo_config()));
-    d.wait_all_up(4);
+    d.wait_all_up(5);
     let bus = observer(&prefix);
     let mut shadow = Obs::new(&bus, "shadow_right");
     let mut inspire = Obs::new(&bus, "inspire_right");
@@ -1193,8 +1193,8 @@ fn bad_config_fails_clearly() {
     let udp = dir.path().join("udp.toml");
     fs::write(&udp, udp_config(free_udp_port(), "shadow_right")).unwrap();
     for (path, stages) in [
-        (repo_root().join("config/teleopd.toml"), 4),
-        (udp.clone(), 3),
+        (repo_root().join("config/teleopd.toml"), 5),
+        (udp.clone(), 4),
     ] {
         let out = Command::new(teleopd_bin())
             .arg("check")
@@ -1249,7 +1249,7 @@ fn bad_config_errors_point_at_the_field_line() {
 fn shutdown_cleanly(sig: Signal) {
     let prefix = unique_prefix(if sig == Signal::SIGINT { "int" } else { "term" });
     let mut d = Daemon::start(&prefix, None);
-    let doc = d.wait_all_up(4);
+    let doc = d.wait_all_up(5);
     let stage_pids: Vec<i32> = doc["stages"]
         .as_array()
         .unwrap()
@@ -1337,7 +1337,7 @@ fn idle_cpu_is_low() {
     let port = free_udp_port();
     let mut d = Daemon::start(&prefix, Some(&udp_config(port, "inspire_right")));
     let started = Instant::now();
-    let doc = d.wait_all_up(3);
+    let doc = d.wait_all_up(4);
     let mut pids: Vec<i32> = doc["stages"]
         .as_array()
         .unwrap()

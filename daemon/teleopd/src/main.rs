@@ -64,6 +64,8 @@ enum Command {
     },
     /// Retarget a landmark file (JSON Lines) to joint commands (JSON Lines).
     Retarget(cmd::retarget::RetargetArgs),
+    /// Publish a recorded MCAP session back onto the bus, or `--rerun retarget` and diff.
+    Replay(cmd::replay::ReplayArgs),
     /// Fit the linear mode from a calibration recording.
     Calibrate(cmd::calibrate::CalibrateArgs),
     /// Benchmarks: `bench pipeline` measures capture → simulated-hand latency.
@@ -152,6 +154,7 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Retarget(a) => cmd::retarget::run(a),
+        Command::Replay(a) => cmd::replay::run(a),
         Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Specs => {

@@ -174,6 +174,29 @@ pub fn run(loaded: Loaded, opts: RunOptions) -> Result<()> {
             last_exit: None,
             carried: [0; 12],
         });
+        if s.name == recorder::STAGE {
+            // The recorder must be subscribed before any data flows, or the
+            // recording would miss the first frames (and a rerun could not
+            // reproduce the warm-started solver's outputs).
+            let inlet = &inlets[running.len() - 1];
+            let deadline = Instant::now() + Duration::from_secs(5);
+            let mut up = false;
+            while !up && Instant::now() < deadline {
+                if bus.wait(&[inlet as &dyn Wakeable], Duration::from_millis(50))?
+                    == Wake::Terminate
+                {
+                    break;
+                }
+                while let Some(st) = inlet.try_recv()? {
+                    up |= st.state == stage_state::RUNNING;
+                }
+            }
+            if !up {
+                tracing::warn!(
+                    "recorder did not report ready within 5 s; starting the pipeline anyway"
+                );
+            }
+        }
     }
     let watchdog_usec = std::env::var("WATCHDOG_USEC")
         .ok()

@@ -138,7 +138,9 @@ pub fn run(loaded: &Loaded) -> Result<()> {
     };
     std::fs::create_dir_all(&rc.dir)
         .with_context(|| format!("creating recording directory {}", rc.dir.display()))?;
-    metrics.report(&status, stage_state::RUNNING, monotonic_ns())?;
+    // RUNNING is first reported from inside the loop, once every inlet is open:
+    // the supervisor starts the sources only then.
+    let mut reported = false;
     let result = run_recorder(&bus, &services, &rc.dir, options, |rec| {
         let gaps: u64 = rec.gaps().iter().map(|g| g.gaps).sum();
         let resets: u64 = rec.gaps().iter().map(|g| g.resets).sum();
@@ -149,7 +151,13 @@ pub fn run(loaded: &Loaded) -> Result<()> {
         metrics.counters[counter::GAPS] = gaps;
         metrics.counters[counter::FILES] = rec.files().len() as u64;
         metrics.counters[counter::SEQUENCE_RESETS] = resets;
-        let _ = metrics.report_if_due(&status, interval_ns, stage_state::RUNNING);
+        if reported {
+            let _ = metrics.report_if_due(&status, interval_ns, stage_state::RUNNING);
+        } else {
+            reported = metrics
+                .report(&status, stage_state::RUNNING, monotonic_ns())
+                .is_ok();
+        }
         true
     });
     metrics.stopping(&status);

@@ -47,8 +47,8 @@ enum Drive {
 struct Hand {
     spec: HandSpec,
     drive: Drive,
-    targets: Outlet<JointTargets>,
-    command: Outlet<HandCommand>,
+    targets_service: String,
+    command_service: String,
     speed: u16,
     force: u16,
     q: [f64; MAX_JOINTS],
@@ -58,9 +58,28 @@ struct Hand {
 }
 
 struct SideHands {
-    inlet: Inlet<HandLandmarks>,
+    landmarks_service: String,
     hands: Vec<Hand>,
     last_sequence: Option<(u32, u64)>,
+}
+
+/// Where one output of [`RetargetCore::on_landmarks`] goes.
+#[derive(Debug, Clone, Copy)]
+pub struct HandKey<'a> {
+    /// Index of the side in [`RetargetCore::landmark_services`].
+    pub side: usize,
+    /// Index of the hand within its side ([`RetargetCore::hand_services`]).
+    pub hand: usize,
+    pub targets_service: &'a str,
+    pub command_service: &'a str,
+}
+
+/// The retarget stage without the bus: every configured hand's solver, filter
+/// and Shadow → Inspire mapping, fed landmark messages and producing the
+/// targets and commands the stage publishes. The live stage and
+/// `teleopd replay --rerun retarget` both drive it.
+pub struct RetargetCore {
+    sides: Vec<SideHands>,
 }
 
 fn outcome_byte(o: StepOutcome) -> u8 {
@@ -73,6 +92,147 @@ fn outcome_byte(o: StepOutcome) -> u8 {
     }
 }
 
+impl RetargetCore {
+    /// Every hand of `loaded`, specs loaded with [`hand_specs::load`].
+    pub fn new(loaded: &Loaded) -> Result<Self> {
+        Self::with_spec_loader(loaded, &mut |name| hand_specs::load(name))
+    }
+
+    /// Like [`RetargetCore::new`], with the hand specs (by the name or path
+    /// in the config) from `load_spec` (e.g. the specs attached to a recording).
+    pub fn with_spec_loader(
+        loaded: &Loaded,
+        load_spec: &mut dyn FnMut(&str) -> Result<HandSpec>,
+    ) -> Result<Self> {
+        let mut sides: Vec<SideHands> = Vec::new();
+        // Landmark-driven hands first, so mapped hands can refer to them.
+        let mut configured: Vec<_> = loaded
+            .config
+            .hands
+            .iter()
+            .map(|h| h.get_ref().clone())
+            .collect();
+        configured.sort_by_key(|h| h.from_shadow.is_some());
+        for hc in &configured {
+            let spec = load_spec(&hc.spec)?;
+            let side_name = spec.side.as_str();
+            let robot = spec.family.clone();
+            let landmarks = service::landmarks(side_name);
+            let si = match sides.iter().position(|s| s.landmarks_service == landmarks) {
+                Some(i) => i,
+                None => {
+                    sides.push(SideHands {
+                        landmarks_service: landmarks,
+                        hands: Vec::new(),
+                        last_sequence: None,
+                    });
+                    sides.len() - 1
+                }
+            };
+            let drive = match &hc.from_shadow {
+                None => {
+                    let mode = Mode::parse(&hc.mode).context("mode")?;
+                    let mut rc = RetargetConfig::new(mode);
+                    rc.free_locked = hc.free_wrist;
+                    let linear = hc
+                        .linear_model
+                        .as_ref()
+                        .map(|p| LinearModel::load(p))
+                        .transpose()?;
+                    Drive::Landmarks(Box::new(
+                        HandPipeline::new(&spec, rc, linear, hc.filter)
+                            .with_context(|| format!("hand {}", spec.name))?,
+                    ))
+                }
+                Some(shadow_name) => {
+                    let shadow_spec = load_spec(shadow_name)?;
+                    let source = sides[si]
+                        .hands
+                        .iter()
+                        .position(|h| h.spec.name == shadow_spec.name)
+                        .with_context(|| {
+                            format!(
+                                "{} maps from {shadow_name}, which is not on the same side",
+                                spec.name
+                            )
+                        })?;
+                    let mapping = ShadowMapping::new(&shadow_spec, &spec)?;
+                    let chain = filter_chain(&spec, &spec.rest_pose())?;
+                    Drive::FromShadow {
+                        source,
+                        mapping,
+                        chain: Box::new(chain),
+                        started: false,
+                        last_t: 0.0,
+                    }
+                }
+            };
+            let hand = Hand {
+                targets_service: service::targets(side_name, &robot),
+                command_service: service::command(side_name, &robot),
+                spec,
+                drive,
+                speed: hc.speed,
+                force: hc.force,
+                q: [0.0; MAX_JOINTS],
+                raw: [0.0; MAX_JOINTS],
+                published: false,
+            };
+            sides[si].hands.push(hand);
+        }
+        Ok(Self { sides })
+    }
+
+    /// The landmark services the core consumes, one per side (its side index).
+    pub fn landmark_services(&self) -> Vec<&str> {
+        self.sides
+            .iter()
+            .map(|s| s.landmarks_service.as_str())
+            .collect()
+    }
+
+    /// `(targets, command)` services of each hand of side `side`.
+    pub fn hand_services(&self, side: usize) -> Vec<(&str, &str)> {
+        self.sides[side]
+            .hands
+            .iter()
+            .map(|h| (h.targets_service.as_str(), h.command_service.as_str()))
+            .collect()
+    }
+
+    /// Number of configured hands.
+    pub fn hand_count(&self) -> usize {
+        self.sides.iter().map(|s| s.hands.len()).sum()
+    }
+
+    /// One landmark message of side `side`: solve and filter every hand of
+    /// that side (or, for `valid == 0`, hold each hand's last command) and
+    /// hand each output to `emit`, which returns whether it was delivered.
+    /// Counts go into `metrics`.
+    pub fn on_landmarks(
+        &mut self,
+        side: usize,
+        msg: &HandLandmarks,
+        metrics: &mut StageMetrics,
+        emit: &mut dyn FnMut(HandKey<'_>, &JointTargets, &HandCommand) -> bool,
+    ) {
+        let s = &mut self.sides[side];
+        metrics.received += 1;
+        if let Some((src, seq)) = s.last_sequence
+            && src == msg.header.source_id
+            && msg.header.sequence > seq + 1
+        {
+            metrics.counters[counter::SEQUENCE_GAPS] += msg.header.sequence - seq - 1;
+        }
+        s.last_sequence = Some((msg.header.source_id, msg.header.sequence));
+        if msg.valid == 0 {
+            hold(side, s, msg, metrics, emit);
+        } else {
+            process(side, s, msg, metrics, emit);
+        }
+    }
+}
+
 pub fn run(loaded: &Loaded) -> Result<()> {
     let mut bus = Bus::new(STAGE)?;
     bus.set_busy_poll(loaded.config.daemon.busy_poll);
@@ -80,109 +240,33 @@ pub fn run(loaded: &Loaded) -> Result<()> {
     let mut metrics = StageMetrics::new(STAGE);
     let interval_ns = loaded.config.daemon.status_interval_ms * 1_000_000;
 
-    let mut sides: Vec<SideHands> = Vec::new();
-    // Landmark-driven hands first, so mapped hands can refer to them.
-    let mut configured: Vec<_> = loaded
-        .config
-        .hands
-        .iter()
-        .map(|h| h.get_ref().clone())
-        .collect();
-    configured.sort_by_key(|h| h.from_shadow.is_some());
-    for hc in &configured {
-        let spec = hand_specs::load(&hc.spec)?;
-        let side_name = spec.side.as_str();
-        let robot = spec.family.clone();
-        let si = match sides
-            .iter()
-            .position(|s| s.inlet.service() == service::landmarks(side_name))
-        {
-            Some(i) => i,
-            None => {
-                sides.push(SideHands {
-                    inlet: bus.inlet(&service::landmarks(side_name))?,
-                    hands: Vec::new(),
-                    last_sequence: None,
-                });
-                sides.len() - 1
-            }
-        };
-        let drive = match &hc.from_shadow {
-            None => {
-                let mode = Mode::parse(&hc.mode).context("mode")?;
-                let mut rc = RetargetConfig::new(mode);
-                rc.free_locked = hc.free_wrist;
-                let linear = hc
-                    .linear_model
-                    .as_ref()
-                    .map(|p| LinearModel::load(p))
-                    .transpose()?;
-                Drive::Landmarks(Box::new(
-                    HandPipeline::new(&spec, rc, linear, hc.filter)
-                        .with_context(|| format!("hand {}", spec.name))?,
-                ))
-            }
-            Some(shadow_name) => {
-                let shadow_spec = hand_specs::load(shadow_name)?;
-                let source = sides[si]
-                    .hands
-                    .iter()
-                    .position(|h| h.spec.name == shadow_spec.name)
-                    .with_context(|| {
-                        format!(
-                            "{} maps from {shadow_name}, which is not on the same side",
-                            spec.name
-                        )
-                    })?;
-                let mapping = ShadowMapping::new(&shadow_spec, &spec)?;
-                let chain = filter_chain(&spec, &spec.rest_pose())?;
-                Drive::FromShadow {
-                    source,
-                    mapping,
-                    chain: Box::new(chain),
-                    started: false,
-                    last_t: 0.0,
-                }
-            }
-        };
-        let hand = Hand {
-            targets: bus.outlet(&service::targets(side_name, &robot))?,
-            command: bus.outlet(&service::command(side_name, &robot))?,
-            spec,
-            drive,
-            speed: hc.speed,
-            force: hc.force,
-            q: [0.0; MAX_JOINTS],
-            raw: [0.0; MAX_JOINTS],
-            published: false,
-        };
-        sides[si].hands.push(hand);
+    let mut core = RetargetCore::new(loaded)?;
+    let mut inlets: Vec<Inlet<HandLandmarks>> = Vec::new();
+    let mut outlets: Vec<Vec<(Outlet<JointTargets>, Outlet<HandCommand>)>> = Vec::new();
+    for (si, landmarks) in core.landmark_services().into_iter().enumerate() {
+        inlets.push(bus.inlet(landmarks)?);
+        let mut side = Vec::new();
+        for (targets, command) in core.hand_services(si) {
+            side.push((bus.outlet(targets)?, bus.outlet(command)?));
+        }
+        outlets.push(side);
     }
-    tracing::info!(hands = configured.len(), "retarget stage running");
+    tracing::info!(hands = core.hand_count(), "retarget stage running");
     metrics.report(&status, stage_state::RUNNING, monotonic_ns())?;
 
     loop {
-        let inlets: Vec<&dyn Wakeable> = sides.iter().map(|s| &s.inlet as &dyn Wakeable).collect();
-        let wake = bus.wait(&inlets, Duration::from_nanos(interval_ns))?;
-        drop(inlets);
+        let waits: Vec<&dyn Wakeable> = inlets.iter().map(|i| i as &dyn Wakeable).collect();
+        let wake = bus.wait(&waits, Duration::from_nanos(interval_ns))?;
+        drop(waits);
         if wake == Wake::Terminate {
             break;
         }
-        for side in &mut sides {
-            while let Some(msg) = side.inlet.try_recv()? {
-                metrics.received += 1;
-                if let Some((src, seq)) = side.last_sequence
-                    && src == msg.header.source_id
-                    && msg.header.sequence > seq + 1
-                {
-                    metrics.counters[counter::SEQUENCE_GAPS] += msg.header.sequence - seq - 1;
-                }
-                side.last_sequence = Some((msg.header.source_id, msg.header.sequence));
-                if msg.valid == 0 {
-                    hold(side, &msg, &mut metrics);
-                } else {
-                    process(side, &msg, &mut metrics);
-                }
+        for (si, inlet) in inlets.iter().enumerate() {
+            while let Some(msg) = inlet.try_recv()? {
+                core.on_landmarks(si, &msg, &mut metrics, &mut |key, targets, command| {
+                    let (t, c) = &outlets[key.side][key.hand];
+                    t.send(targets).is_ok() & c.send(command).is_ok()
+                });
             }
         }
         metrics.report_if_due(&status, interval_ns, stage_state::RUNNING)?;
@@ -193,10 +277,19 @@ pub fn run(loaded: &Loaded) -> Result<()> {
 
 /// The source lost this frame: republish each hand's last command under the
 /// frame's sequence number (no solve, filter state untouched).
-fn hold(side: &SideHands, msg: &HandLandmarks, metrics: &mut StageMetrics) {
-    for hand in &side.hands {
+type Emit<'e> = dyn FnMut(HandKey<'_>, &JointTargets, &HandCommand) -> bool + 'e;
+
+fn hold(
+    si: usize,
+    side: &SideHands,
+    msg: &HandLandmarks,
+    metrics: &mut StageMetrics,
+    emit: &mut Emit<'_>,
+) {
+    for (hi, hand) in side.hands.iter().enumerate() {
         if hand.published {
             publish(
+                (si, hi),
                 hand,
                 msg,
                 filter_outcome::HELD_NO_INPUT,
@@ -205,12 +298,19 @@ fn hold(side: &SideHands, msg: &HandLandmarks, metrics: &mut StageMetrics) {
                 true,
                 0,
                 metrics,
+                emit,
             );
         }
     }
 }
 
-fn process(side: &mut SideHands, msg: &HandLandmarks, metrics: &mut StageMetrics) {
+fn process(
+    si: usize,
+    side: &mut SideHands,
+    msg: &HandLandmarks,
+    metrics: &mut StageMetrics,
+    emit: &mut Emit<'_>,
+) {
     let mut points = [DVec3::ZERO; 21];
     for (p, m) in points.iter_mut().zip(msg.points.iter()) {
         *p = DVec3::from_array(*m);
@@ -279,6 +379,7 @@ fn process(side: &mut SideHands, msg: &HandLandmarks, metrics: &mut StageMetrics
         }
         let solve_ns = start.elapsed().as_nanos() as u64;
         publish(
+            (si, i),
             hand,
             msg,
             outcome_byte(outcome),
@@ -287,6 +388,7 @@ fn process(side: &mut SideHands, msg: &HandLandmarks, metrics: &mut StageMetrics
             converged,
             solve_ns,
             metrics,
+            emit,
         );
         hand.published = true;
     }
@@ -294,6 +396,7 @@ fn process(side: &mut SideHands, msg: &HandLandmarks, metrics: &mut StageMetrics
 
 #[allow(clippy::too_many_arguments)]
 fn publish(
+    (side, hand_index): (usize, usize),
     hand: &Hand,
     msg: &HandLandmarks,
     filter: u8,
@@ -302,6 +405,7 @@ fn publish(
     converged: bool,
     solve_ns: u64,
     metrics: &mut StageMetrics,
+    emit: &mut Emit<'_>,
 ) {
     let n = hand.spec.dofs.len();
     let now = monotonic_ns();
@@ -348,7 +452,13 @@ fn publish(
         positions: hand.q,
         registers,
     };
-    let ok = hand.targets.send(&targets).is_ok() & hand.command.send(&command).is_ok();
+    let key = HandKey {
+        side,
+        hand: hand_index,
+        targets_service: &hand.targets_service,
+        command_service: &hand.command_service,
+    };
+    let ok = emit(key, &targets, &command);
     if ok {
         metrics.published += 1;
         metrics.latency(now.saturating_sub(msg.header.capture_time_ns));

@@ -1,0 +1,641 @@
+//! `teleopd replay`: publish a recorded MCAP session back onto the bus, or
+//! re-run the retarget stage on its recorded inputs and diff the outputs.
+//!
+//! Only the `teleopd.*` JSON channels are read; the derived Foxglove / ROS 2
+//! channels (`…/tf`, `…/scene`, `…/joint_state`) are ignored.
+
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use mcap::records::Record;
+use serde_json::Value;
+use teleopd_bus::{Bus, Outlet, Wake, monotonic_ns};
+use teleopd_hand_spec::HandSpec;
+use teleopd_ipc_schemas::{
+    HandCommand, HandLandmarks, HandState, JointTargets, StageStatus, WristPose,
+};
+use teleopd_recorder::{MessageKind, decode, encode};
+
+use crate::config::Loaded;
+use crate::hand_specs;
+use crate::stage::metrics::StageMetrics;
+use crate::stage::retarget::RetargetCore;
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The MCAP recording.
+    pub file: PathBuf,
+    /// Playback speed factor (1 = recorded timing).
+    #[arg(long, default_value_t = 1.0, conflicts_with = "max")]
+    pub speed: f64,
+    /// As fast as possible, no timing.
+    #[arg(long)]
+    pub max: bool,
+    /// Start over at the end (until interrupted).
+    #[arg(long = "loop")]
+    pub repeat: bool,
+    /// Only these topics (comma-separated service names).
+    #[arg(long, value_delimiter = ',')]
+    pub topics: Vec<String>,
+    /// Instead of publishing: re-run this stage in-process on its recorded
+    /// inputs and compare its outputs with the recorded ones, bit for bit.
+    #[arg(long, value_enum, conflicts_with_all = ["max", "repeat", "topics", "speed"])]
+    pub rerun: Option<Rerun>,
+    /// With --rerun: use this config instead of the recorded one.
+    #[arg(long, requires = "rerun")]
+    pub config: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Rerun {
+    Retarget,
+}
+
+/// One decoded bus message (kept by value: replay needs them all anyway).
+#[derive(Debug, Clone, Copy)]
+#[allow(clippy::large_enum_variant)]
+enum Msg {
+    Landmarks(HandLandmarks),
+    Wrist(WristPose),
+    Targets(JointTargets),
+    Command(HandCommand),
+    State(HandState),
+    Status(StageStatus),
+}
+
+struct Recorded {
+    log_time: u64,
+    channel: usize,
+    msg: Msg,
+}
+
+struct Channel {
+    topic: String,
+    kind: MessageKind,
+}
+
+struct Recording {
+    channels: Vec<Channel>,
+    /// In log-time order.
+    messages: Vec<Recorded>,
+    config_text: Option<String>,
+    attachments: BTreeMap<String, Vec<u8>>,
+}
+
+fn decode_msg(kind: MessageKind, data: &[u8]) -> Result<Msg, teleopd_recorder::DecodeError> {
+    Ok(match kind {
+        MessageKind::HandLandmarks => Msg::Landmarks(decode(data)?),
+        MessageKind::WristPose => Msg::Wrist(decode(data)?),
+        MessageKind::JointTargets => Msg::Targets(decode(data)?),
+        MessageKind::HandCommand => Msg::Command(decode(data)?),
+        MessageKind::HandState => Msg::State(decode(data)?),
+        MessageKind::StageStatus => Msg::Status(decode(data)?),
+    })
+}
+
+fn load(path: &Path) -> Result<Recording> {
+    // `inspect` validates the whole file and words truncation / damage errors.
+    let info = teleopd_recorder::inspect(path)?;
+    let buf = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut schemas: HashMap<u16, String> = HashMap::new();
+    let mut by_id: HashMap<u16, Option<usize>> = HashMap::new();
+    let mut rec = Recording {
+        channels: Vec::new(),
+        messages: Vec::new(),
+        config_text: info.config_text,
+        attachments: BTreeMap::new(),
+    };
+    let reader = mcap::read::ChunkFlattener::new(&buf)
+        .with_context(|| format!("`{}`: not a readable MCAP file", path.display()))?;
+    for record in reader {
+        let record = record.with_context(|| format!("`{}`: damaged record", path.display()))?;
+        match record {
+            Record::Schema { header, .. } => {
+                schemas.entry(header.id).or_insert(header.name);
+            }
+            Record::Channel(c) => {
+                if by_id.contains_key(&c.id) {
+                    continue;
+                }
+                let kind = schemas.get(&c.schema_id).and_then(|name| {
+                    MessageKind::ALL
+                        .into_iter()
+                        .find(|k| k.schema_name() == name)
+                });
+                let slot = match kind {
+                    Some(kind) if c.message_encoding == "json" => {
+                        rec.channels.push(Channel {
+                            topic: c.topic.clone(),
+                            kind,
+                        });
+                        Some(rec.channels.len() - 1)
+                    }
+                    _ => None,
+                };
+                by_id.insert(c.id, slot);
+            }
+            Record::Message { header, data } => {
+                let Some(Some(ci)) = by_id.get(&header.channel_id) else {
+                    continue;
+                };
+                let ch = &rec.channels[*ci];
+                let msg = decode_msg(ch.kind, &data).with_context(|| {
+                    format!(
+                        "`{}`: message at log time {} on {}: not a valid {}",
+                        path.display(),
+                        header.log_time,
+                        ch.topic,
+                        ch.kind.schema_name()
+                    )
+                })?;
+                rec.messages.push(Recorded {
+                    log_time: header.log_time,
+                    channel: *ci,
+                    msg,
+                });
+            }
+            Record::Attachment { header, data, .. } => {
+                rec.attachments
+                    .entry(header.name)
+                    .or_insert_with(|| data.into_owned());
+            }
+            _ => {}
+        }
+    }
+    rec.messages.sort_by_key(|m| m.log_time);
+    Ok(rec)
+}
+
+fn progress(len: u64) -> ProgressBar {
+    if std::io::stderr().is_terminal() {
+        let p = ProgressBar::new(len);
+        p.set_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} msgs {per_sec} eta {eta}")
+                .expect("valid template"),
+        );
+        p
+    } else {
+        ProgressBar::hidden()
+    }
+}
+
+pub fn run(a: ReplayArgs) -> Result<()> {
+    let rec = load(&a.file)?;
+    match a.rerun {
+        Some(Rerun::Retarget) => rerun_retarget(&a, &rec),
+        None => publish_all(&a, &rec),
+    }
+}
+
+enum AnyOutlet {
+    Landmarks(Outlet<HandLandmarks>),
+    Wrist(Outlet<WristPose>),
+    Targets(Outlet<JointTargets>),
+    Command(Outlet<HandCommand>),
+    State(Outlet<HandState>),
+    Status(Outlet<StageStatus>),
+}
+
+impl AnyOutlet {
+    fn open(bus: &Bus, ch: &Channel) -> Result<Self> {
+        let s = ch.topic.as_str();
+        Ok(match ch.kind {
+            MessageKind::HandLandmarks => AnyOutlet::Landmarks(bus.outlet(s)?),
+            MessageKind::WristPose => AnyOutlet::Wrist(bus.outlet(s)?),
+            MessageKind::JointTargets => AnyOutlet::Targets(bus.outlet(s)?),
+            MessageKind::HandCommand => AnyOutlet::Command(bus.outlet(s)?),
+            MessageKind::HandState => AnyOutlet::State(bus.outlet(s)?),
+            MessageKind::StageStatus => AnyOutlet::Status(bus.outlet(s)?),
+        })
+    }
+
+    /// Send `msg` unchanged except `publish_time_ns = now`.
+    fn send(&self, msg: &Msg) -> Result<bool> {
+        let now = monotonic_ns();
+        macro_rules! fwd {
+            ($o:expr, $m:expr) => {{
+                let mut m = *$m;
+                m.header.publish_time_ns = now;
+                $o.send(&m)?;
+            }};
+        }
+        match (self, msg) {
+            (AnyOutlet::Landmarks(o), Msg::Landmarks(m)) => fwd!(o, m),
+            (AnyOutlet::Wrist(o), Msg::Wrist(m)) => fwd!(o, m),
+            (AnyOutlet::Targets(o), Msg::Targets(m)) => fwd!(o, m),
+            (AnyOutlet::Command(o), Msg::Command(m)) => fwd!(o, m),
+            (AnyOutlet::State(o), Msg::State(m)) => fwd!(o, m),
+            (AnyOutlet::Status(o), Msg::Status(m)) => fwd!(o, m),
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+}
+
+fn publish_all(a: &ReplayArgs, rec: &Recording) -> Result<()> {
+    let speed_ok = a.speed.is_finite() && a.speed > 0.0;
+    if !a.max && !speed_ok {
+        bail!("--speed must be a positive number, got {}", a.speed);
+    }
+    for t in &a.topics {
+        if !rec.channels.iter().any(|c| &c.topic == t) {
+            let names: Vec<&str> = rec.channels.iter().map(|c| c.topic.as_str()).collect();
+            bail!(
+                "`{}` has no teleopd channel `{t}` (channels: {})",
+                a.file.display(),
+                names.join(", ")
+            );
+        }
+    }
+    let selected: Vec<bool> = rec
+        .channels
+        .iter()
+        .map(|c| a.topics.is_empty() || a.topics.contains(&c.topic))
+        .collect();
+    let messages: Vec<&Recorded> = rec
+        .messages
+        .iter()
+        .filter(|m| selected[m.channel])
+        .collect();
+    if messages.is_empty() {
+        bail!("`{}`: no messages to replay", a.file.display());
+    }
+    let bus = Bus::new("replay")?;
+    let mut outlets: Vec<Option<AnyOutlet>> = Vec::new();
+    for (c, on) in rec.channels.iter().zip(&selected) {
+        outlets.push(if *on {
+            Some(AnyOutlet::open(&bus, c)?)
+        } else {
+            None
+        });
+    }
+    let first = messages[0].log_time;
+    let span_ns = messages[messages.len() - 1].log_time - first;
+    let bar = progress(messages.len() as u64);
+    let mut sent = 0u64;
+    let mut passes = 0u64;
+    'outer: loop {
+        bar.set_position(0);
+        let start = Instant::now();
+        for (i, m) in messages.iter().enumerate() {
+            if !a.max {
+                let due = Duration::from_secs_f64((m.log_time - first) as f64 * 1e-9 / a.speed);
+                loop {
+                    let elapsed = start.elapsed();
+                    if elapsed >= due {
+                        break;
+                    }
+                    if bus.wait(&[], due - elapsed)? == Wake::Terminate {
+                        break 'outer;
+                    }
+                }
+            } else if i % 1024 == 0 && bus.wait(&[], Duration::ZERO)? == Wake::Terminate {
+                break 'outer;
+            }
+            if let Some(o) = &outlets[m.channel]
+                && o.send(&m.msg)?
+            {
+                sent += 1;
+            }
+            bar.inc(1);
+        }
+        passes += 1;
+        if !a.repeat {
+            break;
+        }
+        // Keep the recorded spacing across the loop boundary (one mean period).
+        if !a.max && messages.len() > 1 {
+            let gap = span_ns as f64 / (messages.len() - 1) as f64 * 1e-9 / a.speed;
+            if bus.wait(&[], Duration::from_secs_f64(gap))? == Wake::Terminate {
+                break;
+            }
+        }
+    }
+    bar.finish_and_clear();
+    let topics = selected.iter().filter(|s| **s).count();
+    println!(
+        "replayed {sent} messages on {topics} topics from {} ({passes} pass{})",
+        a.file.display(),
+        if passes == 1 { "" } else { "es" }
+    );
+    Ok(())
+}
+
+/// The hand specs for a rerun: the one that would be loaded now, or the
+/// attached text where it differs (with a warning).
+fn spec_loader<'a>(
+    rec: &'a Recording,
+    notes: &'a mut Vec<String>,
+) -> impl FnMut(&str) -> Result<HandSpec> + 'a {
+    move |name: &str| {
+        let current = hand_specs::load(name);
+        let key = match &current {
+            Ok(s) => s.name.clone(),
+            Err(_) => Path::new(name)
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| name.to_string()),
+        };
+        let label = format!("hand-specs/{key}.toml");
+        let Some(attached) = rec.attachments.get(&label) else {
+            notes.push(format!(
+                "warning: hand spec {key} is not attached to the recording; using {name} as loaded now"
+            ));
+            return current;
+        };
+        let attached = String::from_utf8_lossy(attached);
+        let now_text = hand_specs::text(name).ok();
+        if now_text.as_deref() == Some(attached.as_ref()) {
+            return current;
+        }
+        notes.push(format!(
+            "warning: hand spec {key}: the attached (recorded) text differs from the spec that would be loaded now; using the attached one"
+        ));
+        HandSpec::parse(&attached, Path::new(&format!("<recorded {label}>")))
+            .map_err(anyhow::Error::new)
+            .with_context(|| format!("recorded hand spec {label}"))
+    }
+}
+
+/// The first field where two JSON encodings differ: (path, a, b).
+fn first_diff(a: &Value, b: &Value, path: &str) -> Option<(String, String, String)> {
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            for (k, va) in x {
+                let p = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                match y.get(k) {
+                    Some(vb) => {
+                        if let Some(d) = first_diff(va, vb, &p) {
+                            return Some(d);
+                        }
+                    }
+                    None => return Some((p, va.to_string(), "(missing)".into())),
+                }
+            }
+            y.keys()
+                .find(|k| !x.contains_key(*k))
+                .map(|k| (format!("{path}.{k}"), "(missing)".into(), y[k].to_string()))
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            for (i, (va, vb)) in x.iter().zip(y).enumerate() {
+                if let Some(d) = first_diff(va, vb, &format!("{path}[{i}]")) {
+                    return Some(d);
+                }
+            }
+            (x.len() != y.len()).then(|| {
+                (
+                    format!("{path}.length"),
+                    x.len().to_string(),
+                    y.len().to_string(),
+                )
+            })
+        }
+        // Leaves compared as printed: exact (shortest round trip, -0.0, NaN payloads).
+        _ => {
+            let (sa, sb) = (a.to_string(), b.to_string());
+            (sa != sb).then(|| (path.to_string(), sa, sb))
+        }
+    }
+}
+
+#[derive(Default)]
+struct ServiceDiff {
+    rerun: u64,
+    matched: u64,
+    identical: u64,
+    differ: u64,
+    /// Rerun outputs with no recorded counterpart, followed by matched ones.
+    unmatched: u64,
+    /// Unmatched rerun outputs after the last matched one (recording ended).
+    tail: u64,
+    recorded: u64,
+}
+
+struct FirstDiff {
+    service: String,
+    source_id: u32,
+    sequence: u64,
+    field: String,
+    recorded: String,
+    rerun: String,
+}
+
+/// Normalised JSON of an output: publish time and timing fields zeroed.
+fn normalised(msg: &Msg) -> Vec<u8> {
+    match *msg {
+        Msg::Targets(mut t) => {
+            t.header.publish_time_ns = 0;
+            t.solve_ns = 0;
+            encode(&t)
+        }
+        Msg::Command(mut c) => {
+            c.header.publish_time_ns = 0;
+            encode(&c)
+        }
+        _ => Vec::new(),
+    }
+}
+
+fn header_of(msg: &Msg) -> teleopd_ipc_schemas::Header {
+    match msg {
+        Msg::Landmarks(m) => m.header,
+        Msg::Wrist(m) => m.header,
+        Msg::Targets(m) => m.header,
+        Msg::Command(m) => m.header,
+        Msg::State(m) => m.header,
+        Msg::Status(m) => m.header,
+    }
+}
+
+fn rerun_retarget(a: &ReplayArgs, rec: &Recording) -> Result<()> {
+    let loaded = match &a.config {
+        Some(p) => Loaded::from_file(p)?,
+        None => {
+            let text = rec.config_text.clone().with_context(|| {
+                format!(
+                    "`{}` has no teleopd.toml attachment (the recorded config); pass --config",
+                    a.file.display()
+                )
+            })?;
+            Loaded::parse(text, Path::new("<recorded teleopd.toml>"))
+                .context("the recorded config (attachment teleopd.toml)")?
+        }
+    };
+    let mut notes = Vec::new();
+    let mut core = RetargetCore::with_spec_loader(&loaded, &mut spec_loader(rec, &mut notes))?;
+    for n in &notes {
+        eprintln!("{n}");
+    }
+    let sides: Vec<String> = core
+        .landmark_services()
+        .into_iter()
+        .map(String::from)
+        .collect();
+    let mut outputs: Vec<String> = Vec::new();
+    for si in 0..sides.len() {
+        for (t, c) in core.hand_services(si) {
+            outputs.push(t.to_string());
+            outputs.push(c.to_string());
+        }
+    }
+
+    // Recorded outputs by (service, source id, sequence), in log order.
+    let mut recorded: HashMap<(String, u32, u64), VecDeque<&Msg>> = HashMap::new();
+    let mut stats: BTreeMap<String, ServiceDiff> = outputs
+        .iter()
+        .map(|s| (s.clone(), ServiceDiff::default()))
+        .collect();
+    for m in &rec.messages {
+        let topic = &rec.channels[m.channel].topic;
+        if let Some(st) = stats.get_mut(topic)
+            && matches!(m.msg, Msg::Targets(_) | Msg::Command(_))
+        {
+            let h = header_of(&m.msg);
+            st.recorded += 1;
+            recorded
+                .entry((topic.clone(), h.source_id, h.sequence))
+                .or_default()
+                .push_back(&m.msg);
+        }
+    }
+    // Inputs: each side's landmarks, from the first frame the live stage
+    // answered (frames before it arrived before the stage was up).
+    let mut inputs: Vec<(usize, &HandLandmarks)> = Vec::new();
+    let mut skipped = 0u64;
+    let mut started = vec![false; sides.len()];
+    for m in &rec.messages {
+        let Msg::Landmarks(l) = &m.msg else { continue };
+        let Some(si) = sides
+            .iter()
+            .position(|s| *s == rec.channels[m.channel].topic)
+        else {
+            continue;
+        };
+        if !started[si] {
+            let answered = core.hand_services(si).iter().any(|(t, c)| {
+                [t, c].iter().any(|s| {
+                    recorded.contains_key(&(s.to_string(), l.header.source_id, l.header.sequence))
+                })
+            });
+            if !answered {
+                skipped += 1;
+                continue;
+            }
+            started[si] = true;
+        }
+        inputs.push((si, l));
+    }
+    if inputs.is_empty() {
+        bail!(
+            "`{}`: no landmark messages answered by the recorded retarget stage (services {})",
+            a.file.display(),
+            sides.join(", ")
+        );
+    }
+
+    let bar = progress(inputs.len() as u64);
+    let mut metrics = StageMetrics::new("replay");
+    let mut first: Option<FirstDiff> = None;
+    for (si, l) in &inputs {
+        core.on_landmarks(*si, l, &mut metrics, &mut |key, targets, command| {
+            for (service, out) in [
+                (key.targets_service, Msg::Targets(*targets)),
+                (key.command_service, Msg::Command(*command)),
+            ] {
+                let h = header_of(&out);
+                let st = stats
+                    .get_mut(service)
+                    .expect("every output service is counted");
+                st.rerun += 1;
+                let k = (service.to_string(), h.source_id, h.sequence);
+                let Some(rm) = recorded.get_mut(&k).and_then(|q| q.pop_front()) else {
+                    st.tail += 1;
+                    continue;
+                };
+                st.unmatched += st.tail;
+                st.tail = 0;
+                st.matched += 1;
+                let (ra, rb) = (normalised(rm), normalised(&out));
+                if ra == rb {
+                    st.identical += 1;
+                    continue;
+                }
+                st.differ += 1;
+                if first.is_none() {
+                    let va: Value = serde_json::from_slice(&ra).unwrap_or(Value::Null);
+                    let vb: Value = serde_json::from_slice(&rb).unwrap_or(Value::Null);
+                    let (field, recorded, rerun) = first_diff(&va, &vb, "")
+                        .unwrap_or_else(|| ("?".into(), "?".into(), "?".into()));
+                    first = Some(FirstDiff {
+                        service: service.to_string(),
+                        source_id: h.source_id,
+                        sequence: h.sequence,
+                        field,
+                        recorded,
+                        rerun,
+                    });
+                }
+            }
+            true
+        });
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+
+    println!(
+        "rerun retarget on {}: {} landmark messages ({} before the live stage's first output skipped)",
+        a.file.display(),
+        inputs.len(),
+        skipped
+    );
+    let mut failed = 0u64;
+    for (service, st) in &stats {
+        let missing = st.recorded - st.matched;
+        println!(
+            "  {service:<34} recorded {:>6}  rerun {:>6}  matched {:>6}  bit-identical {:>6}  differ {:>4}  rerun-only {:>3} (+{} after the recording ended)  recorded-only {:>3}",
+            st.recorded,
+            st.rerun,
+            st.matched,
+            st.identical,
+            st.differ,
+            st.unmatched,
+            st.tail,
+            missing
+        );
+        failed += st.differ + st.unmatched + missing;
+    }
+    let mut left: Vec<(&(String, u32, u64), usize)> = recorded
+        .iter()
+        .filter(|(_, q)| !q.is_empty())
+        .map(|(k, q)| (k, q.len()))
+        .collect();
+    left.sort();
+    if let Some(((service, src, seq), _)) = left.first() {
+        println!(
+            "first recorded output without a rerun counterpart: {service} sequence {seq} (source {src:#x}; its landmarks were not recorded)"
+        );
+    }
+    if let Some(d) = &first {
+        println!(
+            "first difference: {} sequence {} (source {:#x}): field `{}`: recorded {} rerun {}",
+            d.service, d.sequence, d.source_id, d.field, d.recorded, d.rerun
+        );
+    }
+    if failed > 0 {
+        bail!("rerun retarget: {failed} outputs differ from the recording");
+    }
+    let total: u64 = stats.values().map(|s| s.identical).sum();
+    println!(
+        "result: all {total} matched targets and commands bit-identical (publish_time_ns and solve_ns ignored)"
+    );
+    Ok(())
+}
