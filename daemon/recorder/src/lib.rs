@@ -7,7 +7,8 @@
 //! - [`Recorder`]: the MCAP writer (chunked, flushed every second, rotated,
 //!   with sequence-gap counting);
 //! - [`run_recorder`]: the stage loop the binary calls;
-//! - [`recover`] and [`inspect`]: for damaged and finished files.
+//! - [`recover`] and [`inspect`]: for damaged and finished files;
+//! - [`read_session`]: a finished file as typed bus messages (replay, plot).
 //!
 //! See `docs/RECORDING.md` for the file layout.
 
@@ -16,6 +17,7 @@ pub mod foxglove;
 mod inspect;
 mod recorder;
 mod run;
+mod session;
 
 pub use codec::{
     DecodeError, Message, decode, decode_hand_command, decode_hand_landmarks, decode_hand_state,
@@ -26,6 +28,9 @@ pub use recorder::{
     ChannelGaps, Compression, Recorder, RecorderError, RecorderOptions, RecordingSummary,
 };
 pub use run::{RunError, run_recorder};
+pub use session::{
+    BusMessage, Session, SessionChannel, SessionError, SessionMessage, read_session,
+};
 
 /// The message types the recorder knows.
 #[derive(

@@ -12,14 +12,13 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use mcap::records::Record;
 use serde_json::Value;
 use teleopd_bus::{Bus, Outlet, Wake, monotonic_ns};
 use teleopd_hand_spec::HandSpec;
 use teleopd_ipc_schemas::{
     HandCommand, HandLandmarks, HandState, JointTargets, StageStatus, WristPose,
 };
-use teleopd_recorder::{MessageKind, decode, encode};
+use teleopd_recorder::{BusMessage, MessageKind, Session, SessionChannel, SessionMessage, encode};
 
 use crate::config::Loaded;
 use crate::hand_specs;
@@ -56,119 +55,8 @@ pub enum Rerun {
     Retarget,
 }
 
-/// One decoded bus message (kept by value: replay needs them all anyway).
-#[derive(Debug, Clone, Copy)]
-#[allow(clippy::large_enum_variant)]
-enum Msg {
-    Landmarks(HandLandmarks),
-    Wrist(WristPose),
-    Targets(JointTargets),
-    Command(HandCommand),
-    State(HandState),
-    Status(StageStatus),
-}
-
-struct Recorded {
-    log_time: u64,
-    channel: usize,
-    msg: Msg,
-}
-
-struct Channel {
-    topic: String,
-    kind: MessageKind,
-}
-
-struct Recording {
-    channels: Vec<Channel>,
-    /// In log-time order.
-    messages: Vec<Recorded>,
-    config_text: Option<String>,
-    attachments: BTreeMap<String, Vec<u8>>,
-}
-
-fn decode_msg(kind: MessageKind, data: &[u8]) -> Result<Msg, teleopd_recorder::DecodeError> {
-    Ok(match kind {
-        MessageKind::HandLandmarks => Msg::Landmarks(decode(data)?),
-        MessageKind::WristPose => Msg::Wrist(decode(data)?),
-        MessageKind::JointTargets => Msg::Targets(decode(data)?),
-        MessageKind::HandCommand => Msg::Command(decode(data)?),
-        MessageKind::HandState => Msg::State(decode(data)?),
-        MessageKind::StageStatus => Msg::Status(decode(data)?),
-    })
-}
-
-fn load(path: &Path) -> Result<Recording> {
-    // `inspect` validates the whole file and words truncation / damage errors.
-    let info = teleopd_recorder::inspect(path)?;
-    let buf = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut schemas: HashMap<u16, String> = HashMap::new();
-    let mut by_id: HashMap<u16, Option<usize>> = HashMap::new();
-    let mut rec = Recording {
-        channels: Vec::new(),
-        messages: Vec::new(),
-        config_text: info.config_text,
-        attachments: BTreeMap::new(),
-    };
-    let reader = mcap::read::ChunkFlattener::new(&buf)
-        .with_context(|| format!("`{}`: not a readable MCAP file", path.display()))?;
-    for record in reader {
-        let record = record.with_context(|| format!("`{}`: damaged record", path.display()))?;
-        match record {
-            Record::Schema { header, .. } => {
-                schemas.entry(header.id).or_insert(header.name);
-            }
-            Record::Channel(c) => {
-                if by_id.contains_key(&c.id) {
-                    continue;
-                }
-                let kind = schemas.get(&c.schema_id).and_then(|name| {
-                    MessageKind::ALL
-                        .into_iter()
-                        .find(|k| k.schema_name() == name)
-                });
-                let slot = match kind {
-                    Some(kind) if c.message_encoding == "json" => {
-                        rec.channels.push(Channel {
-                            topic: c.topic.clone(),
-                            kind,
-                        });
-                        Some(rec.channels.len() - 1)
-                    }
-                    _ => None,
-                };
-                by_id.insert(c.id, slot);
-            }
-            Record::Message { header, data } => {
-                let Some(Some(ci)) = by_id.get(&header.channel_id) else {
-                    continue;
-                };
-                let ch = &rec.channels[*ci];
-                let msg = decode_msg(ch.kind, &data).with_context(|| {
-                    format!(
-                        "`{}`: message at log time {} on {}: not a valid {}",
-                        path.display(),
-                        header.log_time,
-                        ch.topic,
-                        ch.kind.schema_name()
-                    )
-                })?;
-                rec.messages.push(Recorded {
-                    log_time: header.log_time,
-                    channel: *ci,
-                    msg,
-                });
-            }
-            Record::Attachment { header, data, .. } => {
-                rec.attachments
-                    .entry(header.name)
-                    .or_insert_with(|| data.into_owned());
-            }
-            _ => {}
-        }
-    }
-    rec.messages.sort_by_key(|m| m.log_time);
-    Ok(rec)
+fn load(path: &Path) -> Result<Session> {
+    Ok(teleopd_recorder::read_session(path)?)
 }
 
 fn progress(len: u64) -> ProgressBar {
@@ -202,7 +90,7 @@ enum AnyOutlet {
 }
 
 impl AnyOutlet {
-    fn open(bus: &Bus, ch: &Channel) -> Result<Self> {
+    fn open(bus: &Bus, ch: &SessionChannel) -> Result<Self> {
         let s = ch.topic.as_str();
         Ok(match ch.kind {
             MessageKind::HandLandmarks => AnyOutlet::Landmarks(bus.outlet(s)?),
@@ -215,7 +103,7 @@ impl AnyOutlet {
     }
 
     /// Send `msg` unchanged except `publish_time_ns = now`.
-    fn send(&self, msg: &Msg) -> Result<bool> {
+    fn send(&self, msg: &BusMessage) -> Result<bool> {
         let now = monotonic_ns();
         macro_rules! fwd {
             ($o:expr, $m:expr) => {{
@@ -225,19 +113,19 @@ impl AnyOutlet {
             }};
         }
         match (self, msg) {
-            (AnyOutlet::Landmarks(o), Msg::Landmarks(m)) => fwd!(o, m),
-            (AnyOutlet::Wrist(o), Msg::Wrist(m)) => fwd!(o, m),
-            (AnyOutlet::Targets(o), Msg::Targets(m)) => fwd!(o, m),
-            (AnyOutlet::Command(o), Msg::Command(m)) => fwd!(o, m),
-            (AnyOutlet::State(o), Msg::State(m)) => fwd!(o, m),
-            (AnyOutlet::Status(o), Msg::Status(m)) => fwd!(o, m),
+            (AnyOutlet::Landmarks(o), BusMessage::Landmarks(m)) => fwd!(o, m),
+            (AnyOutlet::Wrist(o), BusMessage::Wrist(m)) => fwd!(o, m),
+            (AnyOutlet::Targets(o), BusMessage::Targets(m)) => fwd!(o, m),
+            (AnyOutlet::Command(o), BusMessage::Command(m)) => fwd!(o, m),
+            (AnyOutlet::State(o), BusMessage::State(m)) => fwd!(o, m),
+            (AnyOutlet::Status(o), BusMessage::Status(m)) => fwd!(o, m),
             _ => return Ok(false),
         }
         Ok(true)
     }
 }
 
-fn publish_all(a: &ReplayArgs, rec: &Recording) -> Result<()> {
+fn publish_all(a: &ReplayArgs, rec: &Session) -> Result<()> {
     let speed_ok = a.speed.is_finite() && a.speed > 0.0;
     if !a.max && !speed_ok {
         bail!("--speed must be a positive number, got {}", a.speed);
@@ -257,7 +145,7 @@ fn publish_all(a: &ReplayArgs, rec: &Recording) -> Result<()> {
         .iter()
         .map(|c| a.topics.is_empty() || a.topics.contains(&c.topic))
         .collect();
-    let messages: Vec<&Recorded> = rec
+    let messages: Vec<&SessionMessage> = rec
         .messages
         .iter()
         .filter(|m| selected[m.channel])
@@ -329,7 +217,7 @@ fn publish_all(a: &ReplayArgs, rec: &Recording) -> Result<()> {
 /// The hand specs for a rerun: the one that would be loaded now, or the
 /// attached text where it differs (with a warning).
 fn spec_loader<'a>(
-    rec: &'a Recording,
+    rec: &'a Session,
     notes: &'a mut Vec<String>,
 ) -> impl FnMut(&str) -> Result<HandSpec> + 'a {
     move |name: &str| {
@@ -430,14 +318,14 @@ struct FirstDiff {
 }
 
 /// Normalised JSON of an output: publish time and timing fields zeroed.
-fn normalised(msg: &Msg) -> Vec<u8> {
+fn normalised(msg: &BusMessage) -> Vec<u8> {
     match *msg {
-        Msg::Targets(mut t) => {
+        BusMessage::Targets(mut t) => {
             t.header.publish_time_ns = 0;
             t.solve_ns = 0;
             encode(&t)
         }
-        Msg::Command(mut c) => {
+        BusMessage::Command(mut c) => {
             c.header.publish_time_ns = 0;
             encode(&c)
         }
@@ -445,18 +333,7 @@ fn normalised(msg: &Msg) -> Vec<u8> {
     }
 }
 
-fn header_of(msg: &Msg) -> teleopd_ipc_schemas::Header {
-    match msg {
-        Msg::Landmarks(m) => m.header,
-        Msg::Wrist(m) => m.header,
-        Msg::Targets(m) => m.header,
-        Msg::Command(m) => m.header,
-        Msg::State(m) => m.header,
-        Msg::Status(m) => m.header,
-    }
-}
-
-fn rerun_retarget(a: &ReplayArgs, rec: &Recording) -> Result<()> {
+fn rerun_retarget(a: &ReplayArgs, rec: &Session) -> Result<()> {
     let loaded = match &a.config {
         Some(p) => Loaded::from_file(p)?,
         None => {
@@ -488,8 +365,8 @@ fn rerun_retarget(a: &ReplayArgs, rec: &Recording) -> Result<()> {
         }
     }
 
-    // Recorded outputs by (service, source id, sequence), in log order.
-    let mut recorded: HashMap<(String, u32, u64), VecDeque<&Msg>> = HashMap::new();
+    // SessionMessage outputs by (service, source id, sequence), in log order.
+    let mut recorded: HashMap<(String, u32, u64), VecDeque<&BusMessage>> = HashMap::new();
     let mut stats: BTreeMap<String, ServiceDiff> = outputs
         .iter()
         .map(|s| (s.clone(), ServiceDiff::default()))
@@ -497,9 +374,9 @@ fn rerun_retarget(a: &ReplayArgs, rec: &Recording) -> Result<()> {
     for m in &rec.messages {
         let topic = &rec.channels[m.channel].topic;
         if let Some(st) = stats.get_mut(topic)
-            && matches!(m.msg, Msg::Targets(_) | Msg::Command(_))
+            && matches!(m.msg, BusMessage::Targets(_) | BusMessage::Command(_))
         {
-            let h = header_of(&m.msg);
+            let h = *m.msg.header();
             st.recorded += 1;
             recorded
                 .entry((topic.clone(), h.source_id, h.sequence))
@@ -513,7 +390,7 @@ fn rerun_retarget(a: &ReplayArgs, rec: &Recording) -> Result<()> {
     let mut skipped = 0u64;
     let mut started = vec![false; sides.len()];
     for m in &rec.messages {
-        let Msg::Landmarks(l) = &m.msg else { continue };
+        let BusMessage::Landmarks(l) = &m.msg else { continue };
         let Some(si) = sides
             .iter()
             .position(|s| *s == rec.channels[m.channel].topic)
@@ -548,10 +425,10 @@ fn rerun_retarget(a: &ReplayArgs, rec: &Recording) -> Result<()> {
     for (si, l) in &inputs {
         core.on_landmarks(*si, l, &mut metrics, &mut |key, targets, command| {
             for (service, out) in [
-                (key.targets_service, Msg::Targets(*targets)),
-                (key.command_service, Msg::Command(*command)),
+                (key.targets_service, BusMessage::Targets(*targets)),
+                (key.command_service, BusMessage::Command(*command)),
             ] {
-                let h = header_of(&out);
+                let h = *out.header();
                 let st = stats
                     .get_mut(service)
                     .expect("every output service is counted");

@@ -1,0 +1,183 @@
+//! Reading a finished recording back as typed bus messages, for `teleopd
+//! replay` and `teleopd plot`.
+//!
+//! Only the `teleopd.*` JSON channels are read; the derived Foxglove / ROS 2
+//! channels (`…/tf`, `…/scene`, `…/joint_state`, images) are skipped.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use mcap::records::Record;
+use teleopd_ipc_schemas::{
+    HandCommand, HandLandmarks, HandState, Header, JointTargets, StageStatus, WristPose,
+};
+
+use crate::MessageKind;
+use crate::codec::{DecodeError, decode};
+use crate::inspect::{InspectError, inspect};
+
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    #[error(transparent)]
+    Inspect(#[from] InspectError),
+    #[error("`{path}`: {message}")]
+    Damaged { path: PathBuf, message: String },
+    #[error("`{path}`: message at log time {log_time} on {topic}: not a valid {schema}: {source}")]
+    BadMessage {
+        path: PathBuf,
+        log_time: u64,
+        topic: String,
+        schema: &'static str,
+        source: DecodeError,
+    },
+}
+
+/// One decoded bus message (kept by value: replay needs them all anyway).
+#[derive(Debug, Clone, Copy)]
+#[allow(clippy::large_enum_variant)]
+pub enum BusMessage {
+    Landmarks(HandLandmarks),
+    Wrist(WristPose),
+    Targets(JointTargets),
+    Command(HandCommand),
+    State(HandState),
+    Status(StageStatus),
+}
+
+impl BusMessage {
+    pub fn decode(kind: MessageKind, data: &[u8]) -> Result<Self, DecodeError> {
+        Ok(match kind {
+            MessageKind::HandLandmarks => Self::Landmarks(decode(data)?),
+            MessageKind::WristPose => Self::Wrist(decode(data)?),
+            MessageKind::JointTargets => Self::Targets(decode(data)?),
+            MessageKind::HandCommand => Self::Command(decode(data)?),
+            MessageKind::HandState => Self::State(decode(data)?),
+            MessageKind::StageStatus => Self::Status(decode(data)?),
+        })
+    }
+
+    pub fn header(&self) -> &Header {
+        match self {
+            Self::Landmarks(m) => &m.header,
+            Self::Wrist(m) => &m.header,
+            Self::Targets(m) => &m.header,
+            Self::Command(m) => &m.header,
+            Self::State(m) => &m.header,
+            Self::Status(m) => &m.header,
+        }
+    }
+}
+
+/// A recorded message: when the recorder received it, on which channel.
+#[derive(Debug, Clone, Copy)]
+pub struct SessionMessage {
+    pub log_time: u64,
+    /// Index into [`Session::channels`].
+    pub channel: usize,
+    pub msg: BusMessage,
+}
+
+#[derive(Debug, Clone)]
+pub struct SessionChannel {
+    pub topic: String,
+    pub kind: MessageKind,
+}
+
+/// A whole recording, decoded.
+#[derive(Debug, Clone)]
+pub struct Session {
+    pub channels: Vec<SessionChannel>,
+    /// In log-time order.
+    pub messages: Vec<SessionMessage>,
+    /// The recorded `teleopd.toml`, when there is one.
+    pub config_text: Option<String>,
+    /// Attachments by name (the config, every hand spec).
+    pub attachments: BTreeMap<String, Vec<u8>>,
+}
+
+impl Session {
+    /// The channel index of `topic`, if it was recorded.
+    pub fn channel(&self, topic: &str) -> Option<usize> {
+        self.channels.iter().position(|c| c.topic == topic)
+    }
+}
+
+/// Read and decode a finished recording. A truncated or damaged file is an
+/// error that says where (and to run `teleopd recover`).
+pub fn read_session(path: &Path) -> Result<Session, SessionError> {
+    // `inspect` validates the whole file and words truncation / damage errors.
+    let info = inspect(path)?;
+    let buf = std::fs::read(path).map_err(|source| InspectError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let damaged = |e: mcap::McapError| SessionError::Damaged {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    let mut schemas: HashMap<u16, String> = HashMap::new();
+    let mut by_id: HashMap<u16, Option<usize>> = HashMap::new();
+    let mut session = Session {
+        channels: Vec::new(),
+        messages: Vec::new(),
+        config_text: info.config_text,
+        attachments: BTreeMap::new(),
+    };
+    for record in mcap::read::ChunkFlattener::new(&buf).map_err(damaged)? {
+        match record.map_err(damaged)? {
+            Record::Schema { header, .. } => {
+                schemas.entry(header.id).or_insert(header.name);
+            }
+            Record::Channel(c) => {
+                if by_id.contains_key(&c.id) {
+                    continue;
+                }
+                let kind = schemas.get(&c.schema_id).and_then(|name| {
+                    MessageKind::ALL
+                        .into_iter()
+                        .find(|k| k.schema_name() == name)
+                });
+                let slot = match kind {
+                    Some(kind) if c.message_encoding == "json" => {
+                        session.channels.push(SessionChannel {
+                            topic: c.topic.clone(),
+                            kind,
+                        });
+                        Some(session.channels.len() - 1)
+                    }
+                    _ => None,
+                };
+                by_id.insert(c.id, slot);
+            }
+            Record::Message { header, data } => {
+                let Some(Some(ci)) = by_id.get(&header.channel_id) else {
+                    continue;
+                };
+                let ch = &session.channels[*ci];
+                let msg = BusMessage::decode(ch.kind, &data).map_err(|source| {
+                    SessionError::BadMessage {
+                        path: path.to_path_buf(),
+                        log_time: header.log_time,
+                        topic: ch.topic.clone(),
+                        schema: ch.kind.schema_name(),
+                        source,
+                    }
+                })?;
+                session.messages.push(SessionMessage {
+                    log_time: header.log_time,
+                    channel: *ci,
+                    msg,
+                });
+            }
+            Record::Attachment { header, data, .. } => {
+                session
+                    .attachments
+                    .entry(header.name)
+                    .or_insert_with(|| data.into_owned());
+            }
+            _ => {}
+        }
+    }
+    session.messages.sort_by_key(|m| m.log_time);
+    Ok(session)
+}
