@@ -1,0 +1,1 @@
+//! `teleopd plot`: (tests to come).
