@@ -21,6 +21,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
 use iceoryx2::waitset::WaitSetRunResult;
 
 pub use iceoryx2::prelude::ZeroCopySend;
@@ -281,6 +282,36 @@ pub fn dead_node_count() -> usize {
         CallbackProgression::Continue
     });
     dead
+}
+
+/// A publish-subscribe service found on the bus.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StreamInfo {
+    pub service: String,
+    /// The payload's type name (`teleopd.<Type>` for ipc-schemas messages).
+    pub type_name: String,
+}
+
+/// Every publish-subscribe service of this prefix that exists now (the paired
+/// event services are left out). For the recorder, to pick up streams that
+/// appear while it runs.
+pub fn list_streams() -> Result<Vec<StreamInfo>, BusError> {
+    let mut out = Vec::new();
+    ipc::Service::list(&config(), |details| {
+        let s = &details.static_details;
+        if let MessagingPattern::PublishSubscribe(p) = s.messaging_pattern() {
+            out.push(StreamInfo {
+                service: s.name().to_string(),
+                type_name: p.message_type_details().payload.type_name().to_string(),
+            });
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| BusError::Service {
+        service: "(listing services)".into(),
+        message: format!("{e:?}"),
+    })?;
+    Ok(out)
 }
 
 /// Publishing end of a stream.

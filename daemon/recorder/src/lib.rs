@@ -27,7 +27,7 @@ pub use inspect::{ChannelInfo, InspectError, Inspection, RecoverReport, inspect,
 pub use recorder::{
     ChannelGaps, Compression, Recorder, RecorderError, RecorderOptions, RecordingSummary,
 };
-pub use run::{RunError, run_recorder};
+pub use run::{Discovery, RunError, run_recorder};
 pub use session::{
     BusMessage, Session, SessionChannel, SessionError, SessionMessage, read_session,
 };
@@ -77,6 +77,12 @@ impl MessageKind {
             MessageKind::HandState => "teleopd.HandState",
             MessageKind::StageStatus => "teleopd.StageStatus",
         }
+    }
+
+    /// The kind whose bus payload type name (`#[type_name]`, the same as the
+    /// schema name) is `name`.
+    pub fn from_bus_type_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.schema_name() == name)
     }
 
     /// The JSON Schema of this kind's encoding.

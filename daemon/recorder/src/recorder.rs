@@ -359,82 +359,35 @@ impl Recorder {
                 data: data.as_slice().into(),
             })?;
         }
-        let mut schema_ids = BTreeMap::new();
-        for kind in MessageKind::ALL {
-            if self.services.iter().any(|s| s.kind == kind) {
-                let schema = serde_json::to_vec(&kind.json_schema()).expect("schema serialises");
-                schema_ids.insert(
-                    kind,
-                    w.add_schema(kind.schema_name(), "jsonschema", &schema)?,
-                );
-            }
+        self.services
+            .iter()
+            .map(|s| add_channels(w, s, self.options.foxglove_channels))
+            .collect()
+    }
+
+    /// Start recording one more service (one discovered while running); returns
+    /// its index for [`Recorder::record`]. Rotated files carry it too.
+    pub fn add_service(&mut self, spec: ServiceSpec) -> Result<usize, RecorderError> {
+        if self.failed {
+            return Err(RecorderError::Failed);
         }
-        let fox = self.options.foxglove_channels;
-        let needs = |k: &[MessageKind]| fox && self.services.iter().any(|s| k.contains(&s.kind));
-        let tf_schema = if needs(&[MessageKind::WristPose, MessageKind::HandLandmarks]) {
-            Some(w.add_schema(
-                "foxglove.FrameTransforms",
-                "jsonschema",
-                foxglove::FRAME_TRANSFORMS_SCHEMA.as_bytes(),
-            )?)
-        } else {
-            None
-        };
-        let scene_schema = if needs(&[MessageKind::HandLandmarks]) {
-            Some(w.add_schema(
-                "foxglove.SceneUpdate",
-                "jsonschema",
-                foxglove::SCENE_UPDATE_SCHEMA.as_bytes(),
-            )?)
-        } else {
-            None
-        };
-        let js_schema = if needs(&[MessageKind::HandState]) {
-            Some(w.add_schema(
-                "sensor_msgs/msg/JointState",
-                "ros2msg",
-                foxglove::JOINT_STATE_MSG.as_bytes(),
-            )?)
-        } else {
-            None
-        };
-        let mut out = Vec::with_capacity(self.services.len());
-        for s in &self.services {
-            let mut meta = BTreeMap::new();
-            meta.insert("teleopd.type".into(), s.kind.type_name().into());
-            let main = w.add_channel(schema_ids[&s.kind], &s.service, "json", &meta)?;
-            let mut c = Channels {
-                main,
-                tf: None,
-                scene: None,
-                joint_state: None,
-            };
-            let derived = |w: &mut McapWriter, schema: Option<u16>, suffix: &str, enc: &str| {
-                let mut meta = BTreeMap::new();
-                meta.insert("teleopd.derived_from".into(), s.service.clone());
-                w.add_channel(
-                    schema.expect("schema registered"),
-                    &format!("{}/{suffix}", s.service),
-                    enc,
-                    &meta,
-                )
-            };
-            if fox {
-                match s.kind {
-                    MessageKind::WristPose => c.tf = Some(derived(w, tf_schema, "tf", "json")?),
-                    MessageKind::HandLandmarks => {
-                        c.tf = Some(derived(w, tf_schema, "tf", "json")?);
-                        c.scene = Some(derived(w, scene_schema, "scene", "json")?);
-                    }
-                    MessageKind::HandState => {
-                        c.joint_state = Some(derived(w, js_schema, "joint_state", "cdr")?)
-                    }
-                    _ => {}
-                }
-            }
-            out.push(c);
+        if let Some(i) = self.services.iter().position(|s| s.service == spec.service) {
+            return Ok(i);
         }
-        Ok(out)
+        let seg = self.segment.as_mut().expect("a segment is open");
+        let channels = add_channels(&mut seg.writer, &spec, self.options.foxglove_channels);
+        let channels = channels.map_err(|source| self.fail(source))?;
+        let gaps = ChannelGaps {
+            service: spec.service.clone(),
+            ..Default::default()
+        };
+        let seg = self.segment.as_mut().expect("a segment is open");
+        seg.channels.push(channels);
+        seg.gaps.push(gaps.clone());
+        self.gaps.push(gaps);
+        self.seq.push(SeqState::default());
+        self.services.push(spec);
+        Ok(self.services.len() - 1)
     }
 
     /// Record `msg` from service `service` (an index into the services given
@@ -668,6 +621,64 @@ impl Recorder {
             gaps: std::mem::take(&mut self.gaps),
         })
     }
+}
+
+/// The schema(s) and channel(s) of one service in `w` (the writer deduplicates
+/// schemas, so every service of a kind shares one).
+fn add_channels(
+    w: &mut McapWriter,
+    s: &ServiceSpec,
+    foxglove_channels: bool,
+) -> Result<Channels, mcap::McapError> {
+    let schema = serde_json::to_vec(&s.kind.json_schema()).expect("schema serialises");
+    let schema = w.add_schema(s.kind.schema_name(), "jsonschema", &schema)?;
+    let mut meta = BTreeMap::new();
+    meta.insert("teleopd.type".into(), s.kind.type_name().into());
+    let mut c = Channels {
+        main: w.add_channel(schema, &s.service, "json", &meta)?,
+        tf: None,
+        scene: None,
+        joint_state: None,
+    };
+    if !foxglove_channels {
+        return Ok(c);
+    }
+    /// A derived channel's schema: name, schema encoding, schema, message encoding.
+    type Derived = (&'static str, &'static str, &'static [u8], &'static str);
+    const TF: Derived = (
+        "foxglove.FrameTransforms",
+        "jsonschema",
+        foxglove::FRAME_TRANSFORMS_SCHEMA.as_bytes(),
+        "json",
+    );
+    const SCENE: Derived = (
+        "foxglove.SceneUpdate",
+        "jsonschema",
+        foxglove::SCENE_UPDATE_SCHEMA.as_bytes(),
+        "json",
+    );
+    const JOINT_STATE: Derived = (
+        "sensor_msgs/msg/JointState",
+        "ros2msg",
+        foxglove::JOINT_STATE_MSG.as_bytes(),
+        "cdr",
+    );
+    let mut derived = |suffix: &str, (name, schema_encoding, schema, enc): Derived| {
+        let id = w.add_schema(name, schema_encoding, schema)?;
+        let mut meta = BTreeMap::new();
+        meta.insert("teleopd.derived_from".into(), s.service.clone());
+        w.add_channel(id, &format!("{}/{suffix}", s.service), enc, &meta)
+    };
+    match s.kind {
+        MessageKind::WristPose => c.tf = Some(derived("tf", TF)?),
+        MessageKind::HandLandmarks => {
+            c.tf = Some(derived("tf", TF)?);
+            c.scene = Some(derived("scene", SCENE)?);
+        }
+        MessageKind::HandState => c.joint_state = Some(derived("joint_state", JOINT_STATE)?),
+        _ => {}
+    }
+    Ok(c)
 }
 
 impl Segment {

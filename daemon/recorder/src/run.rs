@@ -3,7 +3,7 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use teleopd_bus::{Bus, BusError, Inlet, Wake, Wakeable};
+use teleopd_bus::{Bus, BusError, Inlet, StreamInfo, Wake, Wakeable};
 use teleopd_ipc_schemas::{
     HandCommand, HandLandmarks, HandState, JointTargets, StageStatus, WristPose,
 };
@@ -70,13 +70,65 @@ impl AnyInlet {
     }
 }
 
+/// How the recorder picks up streams that appear while it runs.
+pub struct Discovery<'a> {
+    interval: Duration,
+    accept: Box<dyn FnMut(&StreamInfo, MessageKind) -> Option<ServiceSpec> + 'a>,
+    /// Streams that could not be opened (other QoS settings): not retried.
+    unusable: Vec<String>,
+}
+
+impl<'a> Discovery<'a> {
+    /// List the bus every `interval`; `accept` says how to record a stream of
+    /// a known message kind that is not recorded yet (`None`: leave it out).
+    pub fn new(
+        interval: Duration,
+        accept: impl FnMut(&StreamInfo, MessageKind) -> Option<ServiceSpec> + 'a,
+    ) -> Self {
+        Self {
+            interval,
+            accept: Box::new(accept),
+            unusable: Vec::new(),
+        }
+    }
+
+    /// Every `teleop/…` stream of a known kind, without joint names.
+    pub fn all_teleop_streams(interval: Duration) -> Self {
+        Self::new(interval, |info, kind| {
+            info.service
+                .starts_with("teleop/")
+                .then(|| ServiceSpec::new(info.service.clone(), kind))
+        })
+    }
+
+    /// Streams to add now: listed, of a known kind, not recorded yet, accepted.
+    fn find(&mut self, recorded: &[ServiceSpec]) -> Vec<ServiceSpec> {
+        let streams = match teleopd_bus::list_streams() {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!("recorder: {e}");
+                return Vec::new();
+            }
+        };
+        streams
+            .iter()
+            .filter(|i| !recorded.iter().any(|r| r.service == i.service))
+            .filter(|i| !self.unusable.contains(&i.service))
+            .filter_map(|i| {
+                let kind = MessageKind::from_bus_type_name(&i.type_name)?;
+                (self.accept)(i, kind)
+            })
+            .collect()
+    }
+}
+
 /// Record `services` from `bus` into `out_dir` until SIGTERM/SIGINT (seen by
 /// [`Bus::wait`]) or until `tick` returns false.
 ///
 /// Every service is subscribed at start (services that have no publisher yet
 /// are created, so sources started later are recorded from their first
-/// message; the supervisor starts the recorder before the sources). Services
-/// not in `services` are not picked up later.
+/// message; the supervisor starts the recorder before the sources). With
+/// `discovery`, streams that appear later are added as they are found.
 ///
 /// `tick` is called at least every 250 ms with the recorder (for status:
 /// [`Recorder::gaps`], [`Recorder::messages`], [`Recorder::files`]).
@@ -89,9 +141,10 @@ pub fn run_recorder(
     services: &[ServiceSpec],
     out_dir: &Path,
     options: RecorderOptions,
+    mut discovery: Option<Discovery<'_>>,
     mut tick: impl FnMut(&Recorder) -> bool,
 ) -> Result<RecordingSummary, RunError> {
-    let inlets = services
+    let mut inlets = services
         .iter()
         .map(|s| AnyInlet::open(bus, s))
         .collect::<Result<Vec<_>, _>>()?;
@@ -105,29 +158,58 @@ pub fn run_recorder(
         services.len(),
         rec.files()[0].display()
     );
-    let wakeables: Vec<&dyn Wakeable> = inlets.iter().map(AnyInlet::wakeable).collect();
     let mut last_tick = Instant::now();
-    loop {
-        let wake = bus.wait(&wakeables, wait)?;
-        let step = (|| -> Result<(), RunError> {
-            for (idx, inlet) in inlets.iter().enumerate() {
-                inlet.drain(idx, &mut rec)?;
+    let mut last_discovery = Instant::now();
+    'session: loop {
+        let wakeables: Vec<&dyn Wakeable> = inlets.iter().map(AnyInlet::wakeable).collect();
+        let found = loop {
+            let wake = bus.wait(&wakeables, wait)?;
+            let step = (|| -> Result<(), RunError> {
+                for (idx, inlet) in inlets.iter().enumerate() {
+                    inlet.drain(idx, &mut rec)?;
+                }
+                rec.tick()?;
+                Ok(())
+            })();
+            if let Err(e) = step {
+                tracing::error!("recorder stopped: {e}");
+                return Err(e);
             }
-            rec.tick()?;
-            Ok(())
-        })();
-        if let Err(e) = step {
-            tracing::error!("recorder stopped: {e}");
-            return Err(e);
-        }
-        if wake == Wake::Terminate {
-            break;
-        }
-        if last_tick.elapsed() >= wait {
-            last_tick = Instant::now();
-            if !tick(&rec) {
-                break;
+            if wake == Wake::Terminate {
+                break 'session;
             }
+            if last_tick.elapsed() >= wait {
+                last_tick = Instant::now();
+                if !tick(&rec) {
+                    break 'session;
+                }
+            }
+            if let Some(d) = discovery.as_mut()
+                && last_discovery.elapsed() >= d.interval
+            {
+                last_discovery = Instant::now();
+                let found = d.find(rec.services());
+                if !found.is_empty() {
+                    break found;
+                }
+            }
+        };
+        drop(wakeables);
+        for spec in found {
+            let inlet = match AnyInlet::open(bus, &spec) {
+                Ok(i) => i,
+                Err(e) => {
+                    tracing::warn!("recorder: cannot subscribe to {}: {e}", spec.service);
+                    if let Some(d) = discovery.as_mut() {
+                        d.unusable.push(spec.service);
+                    }
+                    continue;
+                }
+            };
+            tracing::info!("recording {} (appeared while running)", spec.service);
+            let idx = rec.add_service(spec)?;
+            debug_assert_eq!(idx, inlets.len());
+            inlets.push(inlet);
         }
     }
     let summary = rec

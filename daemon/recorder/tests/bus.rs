@@ -7,7 +7,9 @@ use std::time::{Duration, Instant};
 
 use teleopd_bus::{Bus, monotonic_ns};
 use teleopd_ipc_schemas::{HandState, Header, Name, StageStatus};
-use teleopd_recorder::{Message, MessageKind, RecorderOptions, ServiceSpec, inspect, run_recorder};
+use teleopd_recorder::{
+    Discovery, Message, MessageKind, RecorderOptions, ServiceSpec, inspect, run_recorder,
+};
 
 #[test]
 fn records_bus_services_and_counts_gaps() {
@@ -58,6 +60,7 @@ fn records_bus_services_and_counts_gaps() {
         &services,
         dir.path(),
         RecorderOptions::default(),
+        None,
         |rec| {
             ready.store(true, Ordering::Release);
             gaps = rec.gaps()[0].gaps;
@@ -73,4 +76,75 @@ fn records_bus_services_and_counts_gaps() {
     let state = i.channels.iter().find(|c| c.topic == state_svc).unwrap();
     assert_eq!(state.messages, 199);
     assert_eq!(i.gaps[&state_svc], "messages=199 gaps=1 resets=0");
+}
+
+#[test]
+fn picks_up_streams_that_appear_while_recording() {
+    let pid = std::process::id();
+    let base = format!("test-discovery-{pid}");
+    let first = format!("{base}/right/sim/state");
+    let late = format!("{base}/left/sim/state");
+    let services = vec![ServiceSpec::new(&first, MessageKind::HandState)];
+    let bus = Bus::new(&format!("test-discovery-rec-{pid}")).unwrap();
+    let running = Arc::new(AtomicBool::new(false));
+    let done = Arc::new(AtomicBool::new(false));
+    let publisher = {
+        let (running, done, late) = (running.clone(), done.clone(), late.clone());
+        std::thread::spawn(move || {
+            while !running.load(Ordering::Acquire) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            // The service is created only now, after the recorder started.
+            let bus = Bus::new(&format!("test-discovery-pub-{pid}")).unwrap();
+            let states = bus.outlet::<HandState>(&late).unwrap();
+            let deadline = Instant::now() + Duration::from_secs(10);
+            let mut seq = 0;
+            while !done.load(Ordering::Acquire) && Instant::now() < deadline {
+                let t = monotonic_ns();
+                let mut m = HandState::zeroed();
+                m.header = Header::new(9, seq, t, t);
+                m.count = 1;
+                states.send(&m).unwrap();
+                seq += 1;
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        })
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let prefix = format!("{base}/");
+    let discovery = Discovery::new(Duration::from_millis(50), |info, kind| {
+        info.service
+            .starts_with(&prefix)
+            .then(|| ServiceSpec::new(info.service.clone(), kind))
+    });
+    let start = Instant::now();
+    let summary = run_recorder(
+        &bus,
+        &services,
+        dir.path(),
+        RecorderOptions::default(),
+        Some(discovery),
+        |rec| {
+            running.store(true, Ordering::Release);
+            let enough = rec.gaps().get(1).is_some_and(|g| g.messages >= 100);
+            !enough && start.elapsed() < Duration::from_secs(10)
+        },
+    )
+    .unwrap();
+    done.store(true, Ordering::Release);
+    publisher.join().unwrap();
+    assert_eq!(summary.gaps.len(), 2, "{summary:?}");
+    assert_eq!(summary.gaps[1].service, late);
+    assert!(summary.gaps[1].messages >= 100, "{summary:?}");
+    // Recorded from the first message after subscribing, without gaps.
+    assert_eq!(summary.gaps[1].gaps, 0, "{summary:?}");
+    let i = inspect(&summary.files[0]).unwrap();
+    let ch = i.channels.iter().find(|c| c.topic == late).unwrap();
+    assert_eq!(ch.schema, "teleopd.HandState");
+    assert!(ch.messages >= 100);
+    assert!(
+        i.channels
+            .iter()
+            .any(|c| c.topic == format!("{late}/joint_state"))
+    );
 }

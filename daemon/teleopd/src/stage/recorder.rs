@@ -8,7 +8,9 @@ use anyhow::{Context, Result};
 use teleopd_bus::{Bus, monotonic_ns};
 use teleopd_hand_spec::JointKind;
 use teleopd_ipc_schemas::{StageStatus, service, stage_state};
-use teleopd_recorder::{Compression, MessageKind, RecorderOptions, ServiceSpec, run_recorder};
+use teleopd_recorder::{
+    Compression, Discovery, MessageKind, RecorderOptions, ServiceSpec, run_recorder,
+};
 
 use crate::config::Loaded;
 use crate::hand_specs;
@@ -84,6 +86,39 @@ pub fn services(loaded: &Loaded) -> Result<Vec<ServiceSpec>> {
     Ok(out)
 }
 
+/// How to record a stream that appeared while running (a plug-in's, a second
+/// daemon's, a replay's): every `teleop/…` stream of a known type but this
+/// stage's own status; joint names from the spec named `<robot>_<side>`
+/// when the name is `teleop/<side>/<robot>/…` and one exists.
+fn discovered(service: &str, kind: MessageKind) -> Option<ServiceSpec> {
+    if !service.starts_with("teleop/") || service == service::stage_status(STAGE) {
+        return None;
+    }
+    let spec = ServiceSpec::new(service, kind);
+    let parts: Vec<&str> = service.split('/').collect();
+    let names = match (kind, parts.as_slice()) {
+        (
+            MessageKind::JointTargets | MessageKind::HandCommand | MessageKind::HandState,
+            ["teleop", side, robot, _],
+        ) => hand_specs::load(&format!("{robot}_{side}")).ok().map(|h| {
+            if kind == MessageKind::HandState {
+                h.joints
+                    .iter()
+                    .filter(|j| j.kind == JointKind::Revolute)
+                    .map(|j| j.name.clone())
+                    .collect()
+            } else {
+                h.dofs.iter().map(|d| d.name.clone()).collect()
+            }
+        }),
+        _ => None,
+    };
+    Some(match names {
+        Some(n) => spec.with_joint_names(n),
+        None => spec,
+    })
+}
+
 /// `YYYY-MM-DDTHH-MM-SSZ` for file names (UTC; no time-zone database needed).
 pub fn utc_stamp(t: SystemTime) -> String {
     let secs = t
@@ -141,7 +176,10 @@ pub fn run(loaded: &Loaded) -> Result<()> {
     // RUNNING is first reported from inside the loop, once every inlet is open:
     // the supervisor starts the sources only then.
     let mut reported = false;
-    let result = run_recorder(&bus, &services, &rc.dir, options, |rec| {
+    let discovery = Discovery::new(Duration::from_secs(1), |info, kind| {
+        discovered(&info.service, kind)
+    });
+    let result = run_recorder(&bus, &services, &rc.dir, options, Some(discovery), |rec| {
         let gaps: u64 = rec.gaps().iter().map(|g| g.gaps).sum();
         let resets: u64 = rec.gaps().iter().map(|g| g.resets).sum();
         metrics.received = rec.messages();
@@ -184,6 +222,18 @@ pub fn run(loaded: &Loaded) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn discovered_streams() {
+        let s = discovered("teleop/left/shadow/state", MessageKind::HandState).unwrap();
+        assert_eq!(s.joint_names.len(), 24);
+        let t = discovered("teleop/right/inspire/targets", MessageKind::JointTargets).unwrap();
+        assert_eq!(t.joint_names.len(), 6);
+        let u = discovered("teleop/right/mystery/state", MessageKind::HandState).unwrap();
+        assert!(u.joint_names.is_empty());
+        assert!(discovered("teleop/stage/recorder/status", MessageKind::StageStatus).is_none());
+        assert!(discovered("other/right/shadow/state", MessageKind::HandState).is_none());
+    }
 
     #[test]
     fn utc_stamps() {
