@@ -56,7 +56,12 @@ fn teleopd(args: &[&str], file: &Path) -> Output {
 
 fn inspect_json(file: &Path) -> Value {
     let o = teleopd(&["inspect", "--json"], file);
-    assert!(o.status.success(), "inspect {}: {}", file.display(), text(&o));
+    assert!(
+        o.status.success(),
+        "inspect {}: {}",
+        file.display(),
+        text(&o)
+    );
     serde_json::from_slice(&o.stdout).expect("inspect --json prints JSON")
 }
 
@@ -121,12 +126,20 @@ fn demo_recording_is_complete_gap_free_and_readable_by_python() {
         );
     }
     // ~4 s of 90 Hz landmarks and 500 Hz states.
-    assert!(channel_messages(&i, "teleop/right/landmarks") > 250, "{i:#}");
-    assert!(channel_messages(&i, "teleop/right/shadow/state") > 1500, "{i:#}");
+    assert!(
+        channel_messages(&i, "teleop/right/landmarks") > 250,
+        "{i:#}"
+    );
+    assert!(
+        channel_messages(&i, "teleop/right/shadow/state") > 1500,
+        "{i:#}"
+    );
     // Zero sequence gaps at the default load, on every channel.
     let gaps = i["gaps"].as_object().expect("gaps metadata");
     for topic in DEMO_TOPICS {
-        let g = gaps[*topic].as_str().unwrap_or_else(|| panic!("{topic}: no gaps entry"));
+        let g = gaps[*topic]
+            .as_str()
+            .unwrap_or_else(|| panic!("{topic}: no gaps entry"));
         assert!(g.contains(" gaps=0 "), "{topic}: {g}");
     }
     assert!(
@@ -147,7 +160,11 @@ fn demo_recording_is_complete_gap_free_and_readable_by_python() {
     ] {
         assert!(attachments.contains(&a), "{a} not in {attachments:?}");
     }
-    assert!(i["config_text"].as_str().is_some_and(|t| t.contains("[[hand]]")));
+    assert!(
+        i["config_text"]
+            .as_str()
+            .is_some_and(|t| t.contains("[[hand]]"))
+    );
 
     // The PyPI `mcap` reader decodes every channel against its schema.
     let python = repo_root().join(".venv/bin/python");
@@ -167,7 +184,11 @@ fn demo_recording_is_complete_gap_free_and_readable_by_python() {
         .as_array()
         .expect("channels")
         .iter()
-        .filter(|c| c["schema"].as_str().is_some_and(|s| s.starts_with("teleopd.")))
+        .filter(|c| {
+            c["schema"]
+                .as_str()
+                .is_some_and(|s| s.starts_with("teleopd."))
+        })
         .map(|c| c["messages"].as_u64().unwrap_or(0))
         .sum();
     let out = String::from_utf8_lossy(&o.stdout);
@@ -277,7 +298,11 @@ fn replay_drives_the_simulated_hands() {
             same += 1;
         }
     }
-    assert_eq!(same, got.len(), "replayed commands differ from the recorded ones");
+    assert_eq!(
+        same,
+        got.len(),
+        "replayed commands differ from the recorded ones"
+    );
 
     // The simulated hand followed them: active watchdog while commands flowed,
     // real motion (the demo closes a fist), and it applied the last command.
@@ -300,7 +325,10 @@ fn replay_drives_the_simulated_hands() {
             hi - lo
         })
         .fold(0.0, f64::max);
-    assert!(range > 0.5, "the hand barely moved: largest joint range {range} rad");
+    assert!(
+        range > 0.5,
+        "the hand barely moved: largest joint range {range} rad"
+    );
     let last = got.last().expect("commands");
     assert!(
         during
@@ -331,7 +359,11 @@ fn sigkill_of_the_recorder_leaves_a_recoverable_file() {
     assert!(exit.success(), "{exit}\n{}", d.stderr());
 
     let files = recordings(&d.dir.path().join("sessions"));
-    assert_eq!(files.len(), 2, "the killed file and the restarted one: {files:?}");
+    assert_eq!(
+        files.len(),
+        2,
+        "the killed file and the restarted one: {files:?}"
+    );
     let (killed, restarted) = (&files[0], &files[1]);
 
     // The killed file has no footer: a clear error that says what to do.
@@ -363,5 +395,8 @@ fn sigkill_of_the_recorder_leaves_a_recoverable_file() {
 
     // The restarted recorder wrote a complete file of its own.
     let i = inspect_json(restarted);
-    assert!(channel_messages(&i, "teleop/right/shadow/state") > 250, "{i:#}");
+    assert!(
+        channel_messages(&i, "teleop/right/shadow/state") > 250,
+        "{i:#}"
+    );
 }

@@ -70,10 +70,13 @@ impl AnyInlet {
     }
 }
 
+/// Says how to record a discovered stream (`None`: leave it out).
+type Accept<'a> = Box<dyn FnMut(&StreamInfo, MessageKind) -> Option<ServiceSpec> + 'a>;
+
 /// How the recorder picks up streams that appear while it runs.
 pub struct Discovery<'a> {
     interval: Duration,
-    accept: Box<dyn FnMut(&StreamInfo, MessageKind) -> Option<ServiceSpec> + 'a>,
+    accept: Accept<'a>,
     /// Streams that could not be opened (other QoS settings): not retried.
     unusable: Vec<String>,
 }

@@ -66,6 +66,8 @@ enum Command {
     Retarget(cmd::retarget::RetargetArgs),
     /// Publish a recorded MCAP session back onto the bus, or `--rerun retarget` and diff.
     Replay(cmd::replay::ReplayArgs),
+    /// Draw one hand's joint targets against its joint states over time (PNG) from a recording.
+    Plot(cmd::plot::PlotArgs),
     /// Fit the linear mode from a calibration recording.
     Calibrate(cmd::calibrate::CalibrateArgs),
     /// Benchmarks: `bench pipeline` measures capture → simulated-hand latency.
@@ -155,6 +157,7 @@ fn main() -> Result<()> {
         }
         Command::Retarget(a) => cmd::retarget::run(a),
         Command::Replay(a) => cmd::replay::run(a),
+        Command::Plot(a) => cmd::plot::run(a),
         Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Specs => {

@@ -390,7 +390,9 @@ fn rerun_retarget(a: &ReplayArgs, rec: &Session) -> Result<()> {
     let mut skipped = 0u64;
     let mut started = vec![false; sides.len()];
     for m in &rec.messages {
-        let BusMessage::Landmarks(l) = &m.msg else { continue };
+        let BusMessage::Landmarks(l) = &m.msg else {
+            continue;
+        };
         let Some(si) = sides
             .iter()
             .position(|s| *s == rec.channels[m.channel].topic)
