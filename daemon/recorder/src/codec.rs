@@ -25,11 +25,14 @@ use teleopd_ipc_schemas::{
 };
 
 use crate::MessageKind;
+use crate::json_text::JsonText;
 
 /// A primitive that the encoding carries.
 pub trait Scalar: Copy + Default {
     const JSON_TYPE: &'static str;
     fn to_json(self) -> Value;
+    /// The same value as JSON text.
+    fn write_json(self, w: &mut JsonText<'_>);
     fn from_json(v: &Value) -> Option<Self>;
     /// The value's bits, zero-extended (for bit-exact comparisons).
     fn to_bits(self) -> u64;
@@ -43,6 +46,9 @@ macro_rules! int_scalar {
             const JSON_TYPE: &'static str = "integer";
             fn to_json(self) -> Value {
                 Value::Number(Number::from(self))
+            }
+            fn write_json(self, w: &mut JsonText<'_>) {
+                w.value(&self);
             }
             fn from_json(v: &Value) -> Option<Self> {
                 v.$via().and_then(|x| <$t>::try_from(x).ok())
@@ -94,6 +100,13 @@ enum NonFinite {
 
 impl Scalar for f64 {
     const JSON_TYPE: &'static str = "number";
+    fn write_json(self, w: &mut JsonText<'_>) {
+        if self.is_finite() {
+            w.value(&self);
+        } else {
+            w.value(&self.to_json());
+        }
+    }
     fn to_json(self) -> Value {
         match Number::from_f64(self) {
             Some(n) => Value::Number(n),
@@ -127,6 +140,14 @@ impl Scalar for f64 {
 
 impl Scalar for f32 {
     const JSON_TYPE: &'static str = "number";
+    fn write_json(self, w: &mut JsonText<'_>) {
+        if self.is_finite() {
+            // As `to_json`: the f32 widened to f64 (prints and parses back exactly).
+            w.value(&(self as f64));
+        } else {
+            w.value(&self.to_json());
+        }
+    }
     fn to_json(self) -> Value {
         match Number::from_f64(self as f64) {
             Some(n) => Value::Number(n),
@@ -525,11 +546,12 @@ impl Message for StageStatus {
 
 // ---------------------------------------------------------------- encoder
 
-struct Encoder(Map<String, Value>);
+struct Encoder<'a, 'b>(&'a mut JsonText<'b>);
 
-impl Visitor for Encoder {
+impl Visitor for Encoder<'_, '_> {
     fn scalar<S: Scalar>(&mut self, name: &'static str, v: &mut S, _: &'static str) {
-        self.0.insert(name.into(), v.to_json());
+        self.0.key(name);
+        v.write_json(self.0);
     }
     fn array<S: Scalar>(
         &mut self,
@@ -539,40 +561,58 @@ impl Visitor for Encoder {
         _: &'static str,
     ) {
         let n = count.unwrap_or(v.len()).min(v.len());
-        let items = v[..n].iter().map(|x| x.to_json()).collect();
-        self.0.insert(name.into(), Value::Array(items));
+        self.0.key(name);
+        self.0.begin_array();
+        for x in &v[..n] {
+            x.write_json(self.0);
+        }
+        self.0.end_array();
     }
     fn vec3s(&mut self, name: &'static str, v: &mut [[f64; 3]], _: &'static str) {
-        let items = v
-            .iter()
-            .map(|p| Value::Array(p.iter().map(|x| x.to_json()).collect()))
-            .collect();
-        self.0.insert(name.into(), Value::Array(items));
+        self.0.key(name);
+        self.0.begin_array();
+        for p in v.iter() {
+            self.0.begin_array();
+            for x in p {
+                x.write_json(self.0);
+            }
+            self.0.end_array();
+        }
+        self.0.end_array();
     }
     fn name(&mut self, name: &'static str, v: &mut Name, _: &'static str) {
-        self.0
-            .insert(name.into(), Value::String(v.as_str().to_string()));
+        self.0.key(name);
+        self.0.value(v.as_str());
     }
     fn object<F: Fields>(&mut self, name: &'static str, v: &mut F, _: &'static str) {
-        self.0.insert(name.into(), Value::Object(to_map(v)));
+        self.0.key(name);
+        self.0.begin_object();
+        v.visit(self);
+        self.0.end_object();
     }
 }
 
-fn to_map<F: Fields>(v: &mut F) -> Map<String, Value> {
-    let mut e = Encoder(Map::new());
-    v.visit(&mut e);
-    e.0
-}
-
-/// The message as a JSON value.
-pub fn to_value<T: Message>(msg: &T) -> Value {
+/// The message as JSON bytes (the MCAP `json` message encoding), into `out`
+/// (cleared first; the recorder reuses one buffer). Fields in declaration
+/// order.
+pub fn encode_into<T: Message>(msg: &T, out: &mut Vec<u8>) {
     let mut copy = *msg;
-    Value::Object(to_map(&mut copy))
+    let mut w = JsonText::new(out);
+    w.begin_object();
+    copy.visit(&mut Encoder(&mut w));
+    w.end_object();
 }
 
 /// The message as JSON bytes (the MCAP `json` message encoding).
 pub fn encode<T: Message>(msg: &T) -> Vec<u8> {
-    serde_json::to_vec(&to_value(msg)).expect("a JSON value always serialises")
+    let mut out = Vec::with_capacity(1024);
+    encode_into(msg, &mut out);
+    out
+}
+
+/// The message as a JSON value.
+pub fn to_value<T: Message>(msg: &T) -> Value {
+    serde_json::from_slice(&encode(msg)).expect("the encoder writes valid JSON")
 }
 
 // ---------------------------------------------------------------- decoder

@@ -8,8 +8,9 @@
 //! line list for the bones. Timestamps are the header's `capture_time_ns`
 //! (CLOCK_MONOTONIC).
 
-use serde_json::{Value, json};
 use teleopd_ipc_schemas::{HandLandmarks, HandState, WristPose, side};
+
+use crate::json_text::JsonText;
 
 /// `foxglove.FrameTransforms`, JSON Schema (the field names of Foxglove's schema).
 pub const FRAME_TRANSFORMS_SCHEMA: &str = r#"{"title":"foxglove.FrameTransforms","type":"object","properties":{"transforms":{"type":"array","items":{"type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"parent_frame_id":{"type":"string"},"child_frame_id":{"type":"string"},"translation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"rotation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}}}}"#;
@@ -63,103 +64,206 @@ pub fn side_name(s: u8) -> &'static str {
     if s == side::LEFT { "left" } else { "right" }
 }
 
-fn stamp(ns: u64) -> Value {
-    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+fn stamp(w: &mut JsonText<'_>, ns: u64) {
+    w.begin_object();
+    w.key("sec");
+    w.value(&(ns / 1_000_000_000));
+    w.key("nsec");
+    w.value(&(ns % 1_000_000_000));
+    w.end_object();
 }
 
 /// Non-finite numbers are not JSON; Foxglove gets 0 for them.
-fn num(x: f64) -> f64 {
-    if x.is_finite() { x } else { 0.0 }
+fn num(w: &mut JsonText<'_>, k: &str, x: f64) {
+    w.key(k);
+    w.value(&if x.is_finite() { x } else { 0.0 });
 }
 
-fn xyz(p: &[f64; 3]) -> Value {
-    json!({"x": num(p[0]), "y": num(p[1]), "z": num(p[2])})
+fn xyz(w: &mut JsonText<'_>, p: &[f64; 3]) {
+    w.begin_object();
+    num(w, "x", p[0]);
+    num(w, "y", p[1]);
+    num(w, "z", p[2]);
+    w.end_object();
 }
 
-fn quat(q: &[f64; 4]) -> Value {
-    json!({"x": num(q[0]), "y": num(q[1]), "z": num(q[2]), "w": num(q[3])})
+fn quat(w: &mut JsonText<'_>, q: &[f64; 4]) {
+    w.begin_object();
+    num(w, "x", q[0]);
+    num(w, "y", q[1]);
+    num(w, "z", q[2]);
+    num(w, "w", q[3]);
+    w.end_object();
 }
 
-fn transforms(parent: &str, child: &str, ns: u64, t: &[f64; 3], r: &[f64; 4]) -> Vec<u8> {
-    let v = json!({"transforms": [{
-        "timestamp": stamp(ns),
-        "parent_frame_id": parent,
-        "child_frame_id": child,
-        "translation": xyz(t),
-        "rotation": quat(r),
-    }]});
-    serde_json::to_vec(&v).expect("JSON value serialises")
+fn transforms(
+    out: &mut Vec<u8>,
+    parent: &str,
+    (side, child): (&str, &str),
+    ns: u64,
+    t: &[f64; 3],
+    r: &[f64; 4],
+) {
+    let mut w = JsonText::new(out);
+    w.begin_object();
+    w.key("transforms");
+    w.begin_array();
+    w.begin_object();
+    w.key("timestamp");
+    stamp(&mut w, ns);
+    w.key("parent_frame_id");
+    w.value(parent);
+    w.key("child_frame_id");
+    w.raw(&format!("\"{side}_{child}\""));
+    w.key("translation");
+    xyz(&mut w, t);
+    w.key("rotation");
+    quat(&mut w, r);
+    w.end_object();
+    w.end_array();
+    w.end_object();
 }
 
-/// `robot` → `<side>_wrist`.
-pub fn wrist_transform(w: &WristPose) -> Vec<u8> {
+/// `robot` → `<side>_wrist`, as `foxglove.FrameTransforms` JSON into `out`.
+pub fn wrist_transform(wp: &WristPose, out: &mut Vec<u8>) {
+    let child = (side_name(wp.side), "wrist");
+    let t = wp.header.capture_time_ns;
+    transforms(out, "robot", child, t, &wp.position, &wp.orientation);
+}
+
+/// `tracker` → `<side>_hand`, as `foxglove.FrameTransforms` JSON into `out`.
+pub fn landmarks_transform(l: &HandLandmarks, out: &mut Vec<u8>) {
+    let child = (side_name(l.side), "hand");
+    let t = l.header.capture_time_ns;
     transforms(
-        "robot",
-        &format!("{}_wrist", side_name(w.side)),
-        w.header.capture_time_ns,
-        &w.position,
-        &w.orientation,
-    )
-}
-
-/// `tracker` → `<side>_hand`.
-pub fn landmarks_transform(l: &HandLandmarks) -> Vec<u8> {
-    transforms(
+        out,
         "tracker",
-        &format!("{}_hand", side_name(l.side)),
-        l.header.capture_time_ns,
+        child,
+        t,
         &l.wrist_position,
         &l.wrist_orientation,
-    )
+    );
 }
 
-/// Spheres (8 mm) at the landmarks and a line list for the bones, in `<side>_hand`.
-/// A "hand lost" message (`valid == 0`) deletes the entity instead.
-pub fn landmarks_scene(l: &HandLandmarks) -> Vec<u8> {
-    let side = side_name(l.side);
-    let id = format!("{side}_hand");
-    let ts = stamp(l.header.capture_time_ns);
-    let v = if l.valid == 0 {
-        json!({"deletions": [{"timestamp": ts, "type": 0, "id": id}], "entities": []})
+const IDENTITY_POSE: &str =
+    r#"{"position":{"x":0.0,"y":0.0,"z":0.0},"orientation":{"x":0.0,"y":0.0,"z":0.0,"w":1.0}}"#;
+const SPHERE_SIZE: &str = r#"{"x":0.008,"y":0.008,"z":0.008}"#;
+const RIGHT_COLOR: &str = r#"{"r":1.0,"g":0.4,"b":0.2,"a":1.0}"#;
+const LEFT_COLOR: &str = r#"{"r":0.2,"g":0.6,"b":1.0,"a":1.0}"#;
+const BONE_COLOR: &str = r#"{"r":1.0,"g":1.0,"b":1.0,"a":1.0}"#;
+
+/// Spheres (8 mm) at the landmarks and a line list for the bones, in
+/// `<side>_hand`, as `foxglove.SceneUpdate` JSON into `out`. A "hand lost"
+/// message (`valid == 0`) deletes the entity instead.
+pub fn landmarks_scene(l: &HandLandmarks, out: &mut Vec<u8>) {
+    let id = format!("\"{}_hand\"", side_name(l.side));
+    let ts = l.header.capture_time_ns;
+    let mut w = JsonText::new(out);
+    w.begin_object();
+    w.key("deletions");
+    w.begin_array();
+    if l.valid == 0 {
+        w.begin_object();
+        w.key("timestamp");
+        stamp(&mut w, ts);
+        w.key("type");
+        w.value(&0);
+        w.key("id");
+        w.raw(&id);
+        w.end_object();
+        w.end_array();
+        w.key("entities");
+        w.raw("[]");
+        w.end_object();
+        return;
+    }
+    w.end_array();
+    w.key("entities");
+    w.begin_array();
+    w.begin_object();
+    w.key("timestamp");
+    stamp(&mut w, ts);
+    w.key("frame_id");
+    w.raw(&id);
+    w.key("id");
+    w.raw(&id);
+    w.key("lifetime");
+    w.raw(r#"{"sec":0,"nsec":0}"#);
+    w.key("frame_locked");
+    w.raw("true");
+    for empty in ["metadata", "arrows", "cubes"] {
+        w.key(empty);
+        w.raw("[]");
+    }
+    let color = if l.side == side::LEFT {
+        LEFT_COLOR
     } else {
-        let identity = json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0},
-                              "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
-        let color = if l.side == side::LEFT {
-            json!({"r": 0.2, "g": 0.6, "b": 1.0, "a": 1.0})
-        } else {
-            json!({"r": 1.0, "g": 0.4, "b": 0.2, "a": 1.0})
-        };
-        let spheres: Vec<Value> = l
-            .points
-            .iter()
-            .map(|p| {
-                json!({"pose": {"position": xyz(p), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-                       "size": {"x": 0.008, "y": 0.008, "z": 0.008}, "color": color})
-            })
-            .collect();
-        let points: Vec<Value> = BONES
-            .iter()
-            .flat_map(|&(a, b)| [xyz(&l.points[a]), xyz(&l.points[b])])
-            .collect();
-        json!({"deletions": [], "entities": [{
-            "timestamp": ts, "frame_id": id, "id": id,
-            "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": true, "metadata": [],
-            "arrows": [], "cubes": [], "spheres": spheres, "cylinders": [],
-            "lines": [{"type": 2, "pose": identity, "thickness": 0.003, "scale_invariant": false,
-                       "points": points, "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0},
-                       "colors": [], "indices": []}],
-            "triangles": [], "texts": [], "models": []}]})
+        RIGHT_COLOR
     };
-    serde_json::to_vec(&v).expect("JSON value serialises")
+    w.key("spheres");
+    w.begin_array();
+    for p in &l.points {
+        w.begin_object();
+        w.key("pose");
+        w.begin_object();
+        w.key("position");
+        xyz(&mut w, p);
+        w.key("orientation");
+        w.raw(r#"{"x":0.0,"y":0.0,"z":0.0,"w":1.0}"#);
+        w.end_object();
+        w.key("size");
+        w.raw(SPHERE_SIZE);
+        w.key("color");
+        w.raw(color);
+        w.end_object();
+    }
+    w.end_array();
+    w.key("cylinders");
+    w.raw("[]");
+    w.key("lines");
+    w.begin_array();
+    w.begin_object();
+    w.key("type");
+    w.value(&2);
+    w.key("pose");
+    w.raw(IDENTITY_POSE);
+    w.key("thickness");
+    w.value(&0.003);
+    w.key("scale_invariant");
+    w.raw("false");
+    w.key("points");
+    w.begin_array();
+    for &(a, b) in &BONES {
+        xyz(&mut w, &l.points[a]);
+        xyz(&mut w, &l.points[b]);
+    }
+    w.end_array();
+    w.key("color");
+    w.raw(BONE_COLOR);
+    for empty in ["colors", "indices"] {
+        w.key(empty);
+        w.raw("[]");
+    }
+    w.end_object();
+    w.end_array();
+    for empty in ["triangles", "texts", "models"] {
+        w.key(empty);
+        w.raw("[]");
+    }
+    w.end_object();
+    w.end_array();
+    w.end_object();
 }
 
 /// Little-endian CDR (XCDR1, as ROS 2 writes it): alignment is relative to the
 /// byte after the 4-byte encapsulation header.
-struct Cdr(Vec<u8>);
+struct Cdr<'a>(&'a mut Vec<u8>);
 
-impl Cdr {
-    fn new() -> Self {
-        Self(vec![0x00, 0x01, 0x00, 0x00])
+impl<'a> Cdr<'a> {
+    fn new(out: &'a mut Vec<u8>) -> Self {
+        out.clear();
+        out.extend_from_slice(&[0x00, 0x01, 0x00, 0x00]);
+        Self(out)
     }
     fn align(&mut self, n: usize) {
         while !(self.0.len() - 4).is_multiple_of(n) {
@@ -192,11 +296,11 @@ impl Cdr {
 }
 
 /// `sensor_msgs/msg/JointState` in CDR: `count` joints, named from `names`
-/// (`joint_<i>` past its end); stamp = capture time (CLOCK_MONOTONIC).
-pub fn joint_state_cdr(s: &HandState, names: &[String]) -> Vec<u8> {
+/// (`joint_<i>` past its end); stamp = capture time (CLOCK_MONOTONIC); into `out`.
+pub fn joint_state_cdr(s: &HandState, names: &[String], out: &mut Vec<u8>) {
     let n = (s.count as usize).min(s.position.len());
     let ns = s.header.capture_time_ns;
-    let mut c = Cdr::new();
+    let mut c = Cdr::new(out);
     c.i32((ns / 1_000_000_000).min(i32::MAX as u64) as i32);
     c.u32((ns % 1_000_000_000) as u32);
     c.string(s.hand_spec.as_str());
@@ -210,5 +314,103 @@ pub fn joint_state_cdr(s: &HandState, names: &[String]) -> Vec<u8> {
     c.f64s(&s.position[..n]);
     c.f64s(&s.velocity[..n]);
     c.f64s(&s.effort[..n]);
-    c.0
+}
+
+#[cfg(test)]
+mod tests {
+    use serde_json::{Value, json};
+
+    use super::*;
+    use crate::codec::Message;
+
+    /// The documents as a `serde_json::Value` tree (how they were first built).
+    fn stamp_v(ns: u64) -> Value {
+        json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+    }
+    fn xyz_v(p: &[f64; 3]) -> Value {
+        let n = |x: f64| if x.is_finite() { x } else { 0.0 };
+        json!({"x": n(p[0]), "y": n(p[1]), "z": n(p[2])})
+    }
+
+    fn landmarks(valid: u8, left: bool) -> HandLandmarks {
+        let mut l = HandLandmarks::zeroed();
+        l.header.capture_time_ns = 12_345_678_901;
+        l.valid = valid;
+        l.side = if left { side::LEFT } else { side::RIGHT };
+        for (i, p) in l.points.iter_mut().enumerate() {
+            *p = [0.01 * i as f64, -0.003 * i as f64, 1.0 / (i + 1) as f64];
+        }
+        l.points[3][1] = f64::NAN;
+        l.wrist_position = [0.1, f64::INFINITY, -0.3];
+        l.wrist_orientation = [0.0, 0.0, 0.38268343236, 0.92387953251];
+        l
+    }
+
+    #[test]
+    fn scene_matches_the_value_tree() {
+        for left in [false, true] {
+            let l = landmarks(1, left);
+            let id = format!("{}_hand", side_name(l.side));
+            let color = if left {
+                json!({"r": 0.2, "g": 0.6, "b": 1.0, "a": 1.0})
+            } else {
+                json!({"r": 1.0, "g": 0.4, "b": 0.2, "a": 1.0})
+            };
+            let spheres: Vec<Value> = l.points.iter().map(|p| json!({
+                "pose": {"position": xyz_v(p), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                "size": {"x": 0.008, "y": 0.008, "z": 0.008}, "color": color})).collect();
+            let points: Vec<Value> = BONES
+                .iter()
+                .flat_map(|&(a, b)| [xyz_v(&l.points[a]), xyz_v(&l.points[b])])
+                .collect();
+            let expected = json!({"deletions": [], "entities": [{
+                "timestamp": stamp_v(l.header.capture_time_ns), "frame_id": id, "id": id,
+                "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": true, "metadata": [],
+                "arrows": [], "cubes": [], "spheres": spheres, "cylinders": [],
+                "lines": [{"type": 2,
+                    "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                             "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                    "thickness": 0.003, "scale_invariant": false, "points": points,
+                    "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}, "colors": [], "indices": []}],
+                "triangles": [], "texts": [], "models": []}]});
+            let mut out = Vec::new();
+            landmarks_scene(&l, &mut out);
+            let got: Value = serde_json::from_slice(&out).unwrap();
+            assert_eq!(got, expected);
+        }
+        let l = landmarks(0, false);
+        let mut out = Vec::new();
+        landmarks_scene(&l, &mut out);
+        let got: Value = serde_json::from_slice(&out).unwrap();
+        let expected = json!({"deletions": [{"timestamp": stamp_v(l.header.capture_time_ns),
+            "type": 0, "id": "right_hand"}], "entities": []});
+        assert_eq!(got, expected);
+    }
+
+    #[test]
+    fn transforms_match_the_value_tree() {
+        let l = landmarks(1, true);
+        let mut out = Vec::new();
+        landmarks_transform(&l, &mut out);
+        let got: Value = serde_json::from_slice(&out).unwrap();
+        let q = l.wrist_orientation;
+        let expected = json!({"transforms": [{
+            "timestamp": stamp_v(l.header.capture_time_ns),
+            "parent_frame_id": "tracker", "child_frame_id": "left_hand",
+            "translation": xyz_v(&l.wrist_position),
+            "rotation": {"x": q[0], "y": q[1], "z": q[2], "w": q[3]}}]});
+        assert_eq!(got, expected);
+
+        let mut w = WristPose::zeroed();
+        w.position = [1.0, 2.0, 3.0];
+        w.orientation = [0.0, 0.0, 0.0, 1.0];
+        wrist_transform(&w, &mut out);
+        let got: Value = serde_json::from_slice(&out).unwrap();
+        assert_eq!(got["transforms"][0]["child_frame_id"], "right_wrist");
+        assert_eq!(got["transforms"][0]["parent_frame_id"], "robot");
+        assert_eq!(
+            got["transforms"][0]["translation"],
+            json!({"x": 1.0, "y": 2.0, "z": 3.0})
+        );
+    }
 }

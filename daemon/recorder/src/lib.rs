@@ -14,15 +14,18 @@
 
 pub mod codec;
 pub mod foxglove;
+pub mod image;
 mod inspect;
+mod json_text;
 mod recorder;
 mod run;
 mod session;
 
 pub use codec::{
     DecodeError, Message, decode, decode_hand_command, decode_hand_landmarks, decode_hand_state,
-    decode_joint_targets, decode_stage_status, decode_wrist_pose, encode, json_schema,
+    decode_joint_targets, decode_stage_status, decode_wrist_pose, encode, encode_into, json_schema,
 };
+pub use image::{IMAGE_HEADROOM, ImageBuffer, ImageInfo};
 pub use inspect::{ChannelInfo, InspectError, Inspection, RecoverReport, inspect, recover};
 pub use recorder::{
     ChannelGaps, Compression, Recorder, RecorderError, RecorderOptions, RecordingSummary,

@@ -13,6 +13,7 @@ use teleopd_ipc_schemas::{HandLandmarks, HandState, WristPose};
 
 use crate::codec::{self, Message};
 use crate::foxglove;
+use crate::image::{self, ImageBuffer, ImageInfo, RAW_IMAGE_SCHEMA_NAME, raw_image_descriptor};
 use crate::{MessageKind, ServiceSpec};
 
 /// Chunk compression.
@@ -165,6 +166,8 @@ struct Segment {
     opened_ns: u64,
     last_flush_ns: u64,
     gaps: Vec<ChannelGaps>,
+    /// Camera topics: their channel in this file and their gaps in it.
+    images: Vec<(u16, ChannelGaps)>,
 }
 
 #[derive(Default, Clone)]
@@ -185,6 +188,10 @@ pub struct Recorder {
     gaps: Vec<ChannelGaps>,
     messages: u64,
     failed: bool,
+    /// One encoding buffer, reused for every message.
+    scratch: Vec<u8>,
+    /// Camera topics recorded so far: session gaps, last sequence.
+    images: Vec<(ChannelGaps, Option<u64>)>,
 }
 
 fn hostname() -> String {
@@ -269,6 +276,8 @@ impl Recorder {
                 .collect(),
             messages: 0,
             failed: false,
+            scratch: Vec::with_capacity(16 << 10),
+            images: Vec::new(),
         };
         r.open_segment(teleopd_bus::monotonic_ns())?;
         Ok(r)
@@ -285,7 +294,9 @@ impl Recorder {
         let file = File::create(&path).map_err(created)?;
         let pos = Arc::new(AtomicU64::new(0));
         let counting = Counting {
-            inner: BufWriter::with_capacity(1 << 20, file),
+            // Small: whole chunks (≥ the capacity) then bypass the buffer
+            // instead of being copied through it.
+            inner: BufWriter::with_capacity(64 << 10, file),
             pos: pos.clone(),
         };
         let compression = match self.options.compression {
@@ -303,6 +314,10 @@ impl Recorder {
             .compression(compression)
             .compression_threads(0)
             .chunk_size(Some(self.options.chunk_size))
+            // Chunk CRCs guard every record (recover relies on them); a CRC of
+            // the whole data section on top would be a second pass over every
+            // camera byte, and MCAP readers treat 0 as "not computed".
+            .calculate_data_section_crc(false)
             .create(counting)
             .map_err(werr)?;
         let result = self.init_segment(&mut writer);
@@ -329,6 +344,7 @@ impl Recorder {
                     ..Default::default()
                 })
                 .collect(),
+            images: Vec::new(),
         });
         Ok(())
     }
@@ -428,32 +444,32 @@ impl Recorder {
         };
         let seg = self.segment.as_mut().expect("a segment is open");
         let ch = &seg.channels[service];
+        let buf = &mut self.scratch;
         let result = (|| {
-            seg.writer
-                .write_to_known_channel(&header(ch.main), &codec::encode(msg))?;
+            codec::encode_into(msg, buf);
+            seg.writer.write_to_known_channel(&header(ch.main), buf)?;
             let any: &dyn std::any::Any = msg;
             if let Some(w) = any.downcast_ref::<WristPose>()
                 && let Some(tf) = ch.tf
             {
-                seg.writer
-                    .write_to_known_channel(&header(tf), &foxglove::wrist_transform(w))?;
+                foxglove::wrist_transform(w, buf);
+                seg.writer.write_to_known_channel(&header(tf), buf)?;
             }
             if let Some(l) = any.downcast_ref::<HandLandmarks>() {
                 if let Some(tf) = ch.tf {
-                    seg.writer
-                        .write_to_known_channel(&header(tf), &foxglove::landmarks_transform(l))?;
+                    foxglove::landmarks_transform(l, buf);
+                    seg.writer.write_to_known_channel(&header(tf), buf)?;
                 }
                 if let Some(sc) = ch.scene {
-                    seg.writer
-                        .write_to_known_channel(&header(sc), &foxglove::landmarks_scene(l))?;
+                    foxglove::landmarks_scene(l, buf);
+                    seg.writer.write_to_known_channel(&header(sc), buf)?;
                 }
             }
             if let Some(s) = any.downcast_ref::<HandState>()
                 && let Some(js) = ch.joint_state
             {
-                let names = &self.services[service].joint_names;
-                seg.writer
-                    .write_to_known_channel(&header(js), &foxglove::joint_state_cdr(s, names))?;
+                foxglove::joint_state_cdr(s, &self.services[service].joint_names, buf);
+                seg.writer.write_to_known_channel(&header(js), buf)?;
             }
             Ok(())
         })();
@@ -461,38 +477,111 @@ impl Recorder {
         result.map_err(|source| self.fail(source))
     }
 
-    /// Write raw bytes to an extra, schema-less channel (created on first use in
-    /// the current file). For streams the codec does not know (benchmarks, images).
-    pub fn write_raw(
+    /// Record a camera frame on `topic` as `foxglove.RawImage` (protobuf; the
+    /// channel is created on first use), received at `log_time_ns`. Sequence
+    /// gaps are counted per topic like those of the bus streams. Copies the
+    /// pixels once; [`Recorder::record_image_buffer`] does not.
+    pub fn record_image(
         &mut self,
         topic: &str,
-        encoding: &str,
-        sequence: u32,
+        info: &ImageInfo<'_>,
+        pixels: &[u8],
         log_time_ns: u64,
-        publish_time_ns: u64,
-        data: &[u8],
+    ) -> Result<(), RecorderError> {
+        let mut buf = std::mem::take(&mut self.scratch);
+        image::raw_image(info, pixels, &mut buf);
+        let r = self.write_image(topic, info, &buf, log_time_ns);
+        self.scratch = buf;
+        r
+    }
+
+    /// [`Recorder::record_image`] without copying the pixels: the message
+    /// header goes into the buffer's headroom.
+    pub fn record_image_buffer(
+        &mut self,
+        topic: &str,
+        info: &ImageInfo<'_>,
+        buf: &mut ImageBuffer,
+        log_time_ns: u64,
+    ) -> Result<(), RecorderError> {
+        let message = buf.message(info);
+        self.write_image(topic, info, message, log_time_ns)
+    }
+
+    fn write_image(
+        &mut self,
+        topic: &str,
+        frame: &ImageInfo<'_>,
+        message: &[u8],
+        log_time_ns: u64,
     ) -> Result<(), RecorderError> {
         if self.failed {
             return Err(RecorderError::Failed);
         }
         self.rotate_if_due(log_time_ns)?;
+        let track = match self.images.iter().position(|(g, _)| g.service == topic) {
+            Some(i) => i,
+            None => {
+                let gaps = ChannelGaps {
+                    service: topic.to_string(),
+                    ..Default::default()
+                };
+                self.images.push((gaps, None));
+                self.images.len() - 1
+            }
+        };
         let seg = self.segment.as_mut().expect("a segment is open");
-        let result = seg
-            .writer
-            .add_channel(0, topic, encoding, &BTreeMap::new())
-            .and_then(|channel_id| {
-                seg.writer.write_to_known_channel(
-                    &MessageHeader {
-                        channel_id,
-                        sequence,
-                        log_time: log_time_ns,
-                        publish_time: publish_time_ns,
-                    },
-                    data,
-                )
-            });
+        let slot = match seg.images.iter().position(|(_, g)| g.service == topic) {
+            Some(i) => i,
+            None => {
+                let added = seg
+                    .writer
+                    .add_schema(RAW_IMAGE_SCHEMA_NAME, "protobuf", &raw_image_descriptor())
+                    .and_then(|schema| {
+                        let mut meta = BTreeMap::new();
+                        meta.insert("teleopd.type".into(), "CameraFrame".into());
+                        seg.writer.add_channel(schema, topic, "protobuf", &meta)
+                    });
+                let channel = added.map_err(|source| self.fail(source))?;
+                let seg = self.segment.as_mut().expect("a segment is open");
+                let gaps = ChannelGaps {
+                    service: topic.to_string(),
+                    ..Default::default()
+                };
+                seg.images.push((channel, gaps));
+                seg.images.len() - 1
+            }
+        };
+        let seg = self.segment.as_mut().expect("a segment is open");
+        let (session_gaps, last) = &mut self.images[track];
+        let (gap, reset) = match *last {
+            Some(prev) if frame.sequence > prev => (frame.sequence - prev - 1, false),
+            Some(_) => (0, true),
+            None => (0, false),
+        };
+        *last = Some(frame.sequence);
+        for g in [session_gaps, &mut seg.images[slot].1] {
+            g.messages += 1;
+            g.gaps += gap;
+            g.resets += u64::from(reset);
+            if gap > 0 {
+                *g.by_source.entry(0).or_default() += gap;
+            }
+        }
+        let header = MessageHeader {
+            channel_id: seg.images[slot].0,
+            sequence: frame.sequence as u32,
+            log_time: log_time_ns,
+            publish_time: frame.capture_time_ns,
+        };
+        let result = seg.writer.write_to_known_channel(&header, message);
         self.messages += 1;
         result.map_err(|source| self.fail(source))
+    }
+
+    /// Sequence gaps per camera topic since the session started.
+    pub fn image_gaps(&self) -> impl Iterator<Item = &ChannelGaps> {
+        self.images.iter().map(|(g, _)| g)
     }
 
     fn fail(&mut self, source: mcap::McapError) -> RecorderError {
@@ -551,7 +640,9 @@ impl Recorder {
         };
         let result = seg
             .writer
-            .write_metadata(&gaps_metadata(&seg.gaps))
+            .write_metadata(&gaps_metadata(
+                seg.gaps.iter().chain(seg.images.iter().map(|(_, g)| g)),
+            ))
             .and_then(|_| seg.writer.finish().map(|_| ()));
         if let Err(e) = result {
             self.failed = true;
@@ -618,7 +709,10 @@ impl Recorder {
         Ok(RecordingSummary {
             files: std::mem::take(&mut self.files),
             messages: self.messages,
-            gaps: std::mem::take(&mut self.gaps),
+            gaps: std::mem::take(&mut self.gaps)
+                .into_iter()
+                .chain(self.images.drain(..).map(|(g, _)| g))
+                .collect(),
         })
     }
 }
@@ -690,7 +784,7 @@ impl Segment {
 
 /// The `teleopd.gaps` metadata record: per topic, `messages=<n> gaps=<n>
 /// resets=<n>` plus `<topic>#<source_id>` = missing messages of that source.
-pub(crate) fn gaps_metadata(gaps: &[ChannelGaps]) -> Metadata {
+pub(crate) fn gaps_metadata<'a>(gaps: impl IntoIterator<Item = &'a ChannelGaps>) -> Metadata {
     let mut metadata = BTreeMap::new();
     for g in gaps {
         metadata.insert(

@@ -1,8 +1,10 @@
 """Reads a teleopd recording with the PyPI `mcap` package (1.6.0) and checks
 every JSON channel against its JSON Schema (type, required fields,
-additionalProperties, item counts) and every CDR JointState's header.
+additionalProperties, item counts), every CDR JointState's header, and every
+foxglove.RawImage (decoded by `mcap-protobuf-support` from the file's own
+FileDescriptorSet).
 
-Usage: read_with_python.py FILE.mcap   (prints `messages=N channels=M`)
+Usage: read_with_python.py FILE.mcap   (prints `messages=N channels=M images=K`)
 """
 
 import json
@@ -10,6 +12,7 @@ import struct
 import sys
 
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 
 
 def validate(schema, v, path):
@@ -47,6 +50,9 @@ def validate(schema, v, path):
 
 def main(path):
     n = 0
+    images = 0
+    protobuf = DecoderFactory()
+    decoders = {}
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -65,9 +71,20 @@ def main(path):
                 assert message.data[:4] == b"\x00\x01\x00\x00"
                 sec, nsec = struct.unpack_from("<iI", message.data, 4)
                 assert sec * 10**9 + nsec == message.publish_time
+            elif channel.message_encoding == "protobuf":
+                assert schema.name == "foxglove.RawImage", schema.name
+                if schema.id not in decoders:
+                    decoders[schema.id] = protobuf.decoder_for("protobuf", schema)
+                img = decoders[schema.id](message.data)
+                assert img.step * img.height == len(img.data), channel.topic
+                assert img.step >= img.width, channel.topic
+                assert img.encoding, channel.topic
+                stamp = img.timestamp.seconds * 10**9 + img.timestamp.nanos
+                assert stamp == message.publish_time, (stamp, message.publish_time)
+                images += 1
             else:
                 raise ValueError(f"unexpected encoding {channel.message_encoding}")
-    print(f"messages={n} channels={len(summary.channels)}")
+    print(f"messages={n} channels={len(summary.channels)} images={images}")
 
 
 if __name__ == "__main__":

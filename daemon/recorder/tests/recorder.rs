@@ -9,8 +9,8 @@ use teleopd_ipc_schemas::{
     HandCommand, HandLandmarks, HandState, JointTargets, StageStatus, WristPose, layouts,
 };
 use teleopd_recorder::{
-    Compression, InspectError, Message, MessageKind, Recorder, RecorderOptions, ServiceSpec,
-    decode, encode, inspect, recover,
+    Compression, ImageBuffer, ImageInfo, InspectError, Message, MessageKind, Recorder,
+    RecorderOptions, ServiceSpec, decode, encode, inspect, recover,
 };
 
 fn round_trip<T: Message + PartialEq>(seed: u64) {
@@ -217,7 +217,8 @@ fn joint_state_cdr_layout() {
     s.count = 2;
     s.position[0] = 1.5;
     s.position[1] = -2.0;
-    let b = teleopd_recorder::foxglove::joint_state_cdr(&s, &["x".into()]);
+    let mut b = Vec::new();
+    teleopd_recorder::foxglove::joint_state_cdr(&s, &["x".into()], &mut b);
     let mut e = vec![0u8, 1, 0, 0];
     e.extend(3i32.to_le_bytes());
     e.extend(7u32.to_le_bytes());
@@ -424,10 +425,56 @@ fn python_mcap_reader_decodes_every_channel() {
     let dir = tempfile::tempdir().unwrap();
     let mut rec = Recorder::create(dir.path(), &services(), options()).unwrap();
     let mut rng = Rng(9);
+    let (w, h) = (64u32, 48u32);
+    let mut pixels = vec![0u8; (w * h * 3) as usize];
     for seq in 0..20 {
         write_round(&mut rec, &mut rng, seq, 1_000 + seq * 1000);
+        if seq == 5 {
+            continue; // a lost camera frame
+        }
+        for (i, p) in pixels.iter_mut().enumerate() {
+            *p = (i as u64 + seq) as u8;
+        }
+        let info = ImageInfo {
+            sequence: seq,
+            capture_time_ns: 1_000_000_500 + seq * 16_666_667,
+            frame_id: "front_camera",
+            width: w,
+            height: h,
+            encoding: "rgb8",
+            step: w * 3,
+        };
+        let topic = "teleop/camera/front/frames";
+        // Both ways in: copied, and in place.
+        if seq % 2 == 0 {
+            rec.record_image(topic, &info, &pixels, 2_000 + seq * 1000)
+                .unwrap();
+        } else {
+            let mut buf = ImageBuffer::new(pixels.len());
+            buf.pixels_mut().copy_from_slice(&pixels);
+            rec.record_image_buffer(topic, &info, &mut buf, 2_000 + seq * 1000)
+                .unwrap();
+        }
     }
-    let path = rec.finish().unwrap().files[0].clone();
+    let summary = rec.finish().unwrap();
+    let cam = summary
+        .gaps
+        .iter()
+        .find(|g| g.service == "teleop/camera/front/frames")
+        .unwrap();
+    assert_eq!((cam.messages, cam.gaps), (19, 1));
+    let path = summary.files[0].clone();
+    let i = inspect(&path).unwrap();
+    let ch = i
+        .channels
+        .iter()
+        .find(|c| c.topic == "teleop/camera/front/frames")
+        .unwrap();
+    assert_eq!((ch.schema.as_str(), ch.messages), ("foxglove.RawImage", 19));
+    assert_eq!(
+        i.gaps["teleop/camera/front/frames"],
+        "messages=19 gaps=1 resets=0"
+    );
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_with_python.py");
     let out = std::process::Command::new(&python)
         .arg(&script)
@@ -436,12 +483,12 @@ fn python_mcap_reader_decodes_every_channel() {
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    if stderr.contains("No module named 'mcap'") {
-        println!("skipping: the venv lacks mcap (run scripts/python-env.sh)");
-        return;
-    }
-    assert!(out.status.success(), "{stdout}\n{stderr}");
-    assert!(stdout.contains("messages=119"), "{stdout}");
+    assert!(
+        out.status.success(),
+        "{stdout}\n{stderr}\n(scripts/python-env.sh installs the pinned readers)"
+    );
+    assert!(stdout.contains("messages=119 "), "{stdout}");
+    assert!(stdout.contains(" images=19"), "{stdout}");
 }
 
 #[test]
