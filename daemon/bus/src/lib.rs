@@ -2,8 +2,8 @@
 //!
 //! Every stream is a publish-subscribe service paired with an event service of
 //! the same name: an [`Outlet`] sends a sample and then notifies, an [`Inlet`]
-//! drains samples after its listener fires, so a stage sleeps in a WaitSet
-//! (epoll) until data arrives and uses no CPU while idle. [`Bus::wait`] blocks
+//! drains samples after its listener fires, so a stage sleeps (`ppoll` on the
+//! listeners' sockets) until data arrives and uses no CPU while idle. [`Bus::wait`] blocks
 //! on any number of inlets plus a timeout; `busy_poll` mode spins instead, for
 //! the lowest latency at the cost of a core.
 //!
@@ -22,7 +22,6 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
-use iceoryx2::waitset::WaitSetRunResult;
 
 pub use iceoryx2::prelude::ZeroCopySend;
 
@@ -71,9 +70,6 @@ pub const QOS: Qos = Qos {
 type PubSub<T> =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
 type EventService = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
-
-/// Nap length while waiting out a sub-millisecond timeout tail.
-const SUB_MS_NAP: Duration = Duration::from_micros(100);
 
 /// What a wait ended with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -222,47 +218,21 @@ impl Bus {
                 Err(_) => Ok(Wake::Terminate),
             };
         }
-        let ws = WaitSetBuilder::new()
-            .create::<ipc::Service>()
-            .map_err(|e| BusError::Wait(format!("{e:?}")))?;
-        let mut guards = Vec::with_capacity(inlets.len());
-        for i in inlets {
-            guards.push(
-                ws.attach_notification(i.listener())
-                    .map_err(|e| BusError::Wait(format!("{e:?}")))?,
-            );
+        // ppoll on the inlets' listener sockets rather than an iceoryx2
+        // WaitSet: a nanosecond timeout (the WaitSet's epoll rounds up to whole
+        // milliseconds, which made a 500 Hz loop wake ~0.5 ms late) and no
+        // epoll set to build and tear down per call.
+        if termination_requested() {
+            return Ok(Wake::Terminate);
         }
-        // The WaitSet's epoll timeout has millisecond resolution (rounded up),
-        // which would make a 500 Hz control loop wake ~0.5 ms late: wait the
-        // whole milliseconds there and sleep the remainder precisely.
-        let deadline = std::time::Instant::now() + timeout;
-        let whole_ms = Duration::from_millis(timeout.as_millis().min(u128::from(u64::MAX)) as u64);
-        let result = ws
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, whole_ms)
-            .map_err(|e| BusError::Wait(format!("{e:?}")))?;
-        drop(guards);
-        if result == WaitSetRunResult::AllEventsHandled {
-            // Only the sub-millisecond tail, in short naps that still notice
-            // arriving data (a blind sleep would delay a command by up to 1 ms).
-            // An early wake-up without data (a stray notification) ends the wait.
-            loop {
-                let now = std::time::Instant::now();
-                if now >= deadline
-                    || deadline - now >= Duration::from_millis(1)
-                    || inlets.iter().any(|i| i.has_data())
-                {
-                    break;
-                }
-                std::thread::sleep((deadline - now).min(SUB_MS_NAP));
-            }
+        let interrupted = poll_listeners(inlets, timeout)?;
+        if interrupted && termination_requested() {
+            return Ok(Wake::Terminate);
         }
         for i in inlets {
             i.drain_events();
         }
-        Ok(match result {
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => Wake::Terminate,
-            _ => Wake::Ready,
-        })
+        Ok(Wake::Ready)
     }
 
     /// Remove the resources of dead nodes (call after reaping a crashed child).
@@ -282,6 +252,49 @@ pub fn dead_node_count() -> usize {
         CallbackProgression::Continue
     });
     dead
+}
+
+/// SIGTERM or SIGINT arrived (iceoryx2's handler, installed with the node,
+/// records it; reading it consumes it, and the caller then stops).
+fn termination_requested() -> bool {
+    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+}
+
+/// Block until a listener socket is readable or `timeout` passes; `true` when
+/// a signal interrupted the wait.
+#[allow(unsafe_code)]
+fn poll_listeners(inlets: &[&dyn Wakeable], timeout: Duration) -> Result<bool, BusError> {
+    use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
+    use nix::poll::{PollFd, PollFlags, ppoll};
+    use std::os::fd::BorrowedFd;
+
+    // SAFETY: the descriptors belong to listeners borrowed for this whole
+    // call, so they stay open while `fds` exists.
+    let fd = |i: &dyn Wakeable| unsafe {
+        BorrowedFd::borrow_raw(i.listener().file_descriptor().native_handle())
+    };
+    const ON_STACK: usize = 16;
+    let mut stack: [PollFd; ON_STACK];
+    let mut heap: Vec<PollFd>;
+    let fds: &mut [PollFd] = if inlets.len() <= ON_STACK {
+        // Unused slots repeat the first descriptor; only `..len` is polled.
+        stack = std::array::from_fn(|k| {
+            PollFd::new(fd(inlets[k.min(inlets.len() - 1)]), PollFlags::POLLIN)
+        });
+        &mut stack[..inlets.len()]
+    } else {
+        heap = inlets
+            .iter()
+            .map(|i| PollFd::new(fd(*i), PollFlags::POLLIN))
+            .collect();
+        &mut heap
+    };
+    let ts = nix::sys::time::TimeSpec::from_duration(timeout);
+    match ppoll(fds, Some(ts), None) {
+        Ok(_) => Ok(false),
+        Err(nix::errno::Errno::EINTR) => Ok(true),
+        Err(e) => Err(BusError::Wait(format!("ppoll: {e}"))),
+    }
 }
 
 /// A publish-subscribe service found on the bus.
