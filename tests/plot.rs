@@ -1,17 +1,18 @@
 //! `teleopd plot`: a PNG of joint targets vs joint states from a recording
-//! of the embedded demo (Shadow right and Inspire right, synthetic source),
+//! of the demo (Shadow right and Inspire right, synthetic source),
 //! and clear errors for an unknown joint, an unknown hand, an empty time
 //! window and a file that is not a recording.
 //!
 //! One 2.5 s demo session is recorded per test process.
 
-use std::fs;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-use std::sync::OnceLock;
-use std::time::{Duration, Instant};
+mod harness;
 
-use teleopd_bus::PREFIX_ENV;
+use std::fs;
+use std::path::Path;
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use harness::{DemoRecording, output_text, record_demo, serial};
 use teleopd_tests::teleopd_bin;
 
 /// `cmd::plot::TARGET_RGB` / `STATE_RGB` (documented in docs/RECORDING.md).
@@ -21,50 +22,12 @@ const STATE: [u8; 3] = [230, 85, 13];
 const HEADER_H: u32 = 84;
 const PANEL: (u32, u32) = (420, 240);
 
-struct Recording {
-    dir: tempfile::TempDir,
-    file: PathBuf,
-}
-
-fn recording() -> &'static Recording {
-    static R: OnceLock<Recording> = OnceLock::new();
+/// The embedded demo recorded once per test process (2.5 s).
+fn recording() -> &'static DemoRecording {
+    static R: OnceLock<DemoRecording> = OnceLock::new();
     R.get_or_init(|| {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let run_dir = dir.path().join("run");
-        fs::create_dir_all(&run_dir).expect("runtime dir");
-        // No --config: the embedded demo, which records to ./sessions.
-        let mut child = Command::new(teleopd_bin())
-            .args(["run", "--quiet", "--duration", "2.5"])
-            .current_dir(dir.path())
-            .env(PREFIX_ENV, format!("tpl{}_", std::process::id()))
-            .env("TELEOPD_RUNTIME_DIR", &run_dir)
-            .env_remove("TELEOPD_HAND_SPECS")
-            .env_remove("NOTIFY_SOCKET")
-            .env_remove("WATCHDOG_USEC")
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(fs::File::create(dir.path().join("stderr.log")).expect("log"))
-            .spawn()
-            .expect("teleopd run");
-        let deadline = Instant::now() + Duration::from_secs(30);
-        loop {
-            if let Some(st) = child.try_wait().expect("wait") {
-                let log = fs::read_to_string(dir.path().join("stderr.log")).unwrap_or_default();
-                assert!(st.success(), "teleopd run failed: {st}\n{log}");
-                break;
-            }
-            if Instant::now() > deadline {
-                let _ = child.kill();
-                panic!("teleopd run --duration 2.5 did not stop");
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        let file = fs::read_dir(dir.path().join("sessions"))
-            .expect("sessions dir")
-            .map(|e| e.expect("entry").path())
-            .find(|p| p.extension().is_some_and(|e| e == "mcap"))
-            .expect("a recording");
-        Recording { dir, file }
+        let _g = serial();
+        record_demo("plt", 2.5)
     })
 }
 
@@ -79,14 +42,6 @@ fn plot(args: &[&str], file: &Path, out: &Path) -> Output {
         .env_remove("RUST_LIB_BACKTRACE")
         .output()
         .expect("teleopd plot")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 struct Image {
@@ -145,7 +100,7 @@ fn every_shadow_joint_gets_a_panel_with_target_and_state() {
     let r = recording();
     let out = r.dir.path().join("shadow.png");
     let o = plot(&["--hand", "shadow_right"], &r.file, &out);
-    let log = text(&o);
+    let log = output_text(&o);
     assert!(o.status.success(), "{log}");
     assert!(log.contains("24 joints of shadow_right"), "{log}");
     let img = decode(&out);
@@ -185,7 +140,7 @@ fn joints_choose_the_panels_and_inspire_plots_its_dofs() {
         &r.file,
         &out,
     );
-    assert!(o.status.success(), "{}", text(&o));
+    assert!(o.status.success(), "{}", output_text(&o));
     let img = decode(&out);
     assert_eq!((img.w, img.h), (2 * PANEL.0, HEADER_H + PANEL.1));
     for c in [TARGET, STATE] {
@@ -195,7 +150,7 @@ fn joints_choose_the_panels_and_inspire_plots_its_dofs() {
     // Inspire: its 6 DoFs (the driven joints), each against the state of the same joint.
     let out = r.dir.path().join("inspire.png");
     let o = plot(&["--hand", "inspire_right"], &r.file, &out);
-    let log = text(&o);
+    let log = output_text(&o);
     assert!(o.status.success(), "{log}");
     assert!(log.contains("6 joints of inspire_right"), "{log}");
     let img = decode(&out);
@@ -224,12 +179,12 @@ fn time_window_limits_the_x_axis() {
         &r.file,
         &out,
     );
-    let log = text(&o);
+    let log = output_text(&o);
     assert!(o.status.success(), "{log}");
     assert!(log.contains("t = 1.00..2.00 s"), "{log}");
 
     let o = plot(&["--hand", "shadow_right", "--from", "50"], &r.file, &out);
-    let log = text(&o);
+    let log = output_text(&o);
     assert!(!o.status.success(), "{log}");
     assert!(log.contains("between 50 and the end"), "{log}");
 }
@@ -243,7 +198,7 @@ fn unknown_joint_is_named_with_the_valid_ones() {
         &r.file,
         &out,
     );
-    let log = text(&o);
+    let log = output_text(&o);
     assert!(!o.status.success(), "{log}");
     assert!(
         log.contains("unknown joint `XXJ9` for shadow_right"),
@@ -258,7 +213,7 @@ fn unknown_hand_lists_the_recorded_ones() {
     let r = recording();
     let out = r.dir.path().join("never.png");
     let o = plot(&["--hand", "shadow_left"], &r.file, &out);
-    let log = text(&o);
+    let log = output_text(&o);
     assert!(!o.status.success(), "{log}");
     assert!(
         log.contains(
@@ -276,7 +231,7 @@ fn garbage_file_fails_clearly() {
     fs::write(&bad, b"this is not a recording at all").expect("write");
     let out = dir.path().join("never.png");
     let o = plot(&["--hand", "shadow_right"], &bad, &out);
-    let log = text(&o);
+    let log = output_text(&o);
     assert!(!o.status.success(), "{log}");
     assert!(log.contains("bad.mcap"), "{log}");
     assert!(log.contains("not an MCAP file"), "{log}");

@@ -8,8 +8,7 @@
 mod harness;
 
 use std::collections::HashMap;
-use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
@@ -36,14 +35,6 @@ const DEMO_TOPICS: &[&str] = &[
     "teleop/stage/retarget/status",
 ];
 
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
 fn teleopd(args: &[&str], file: &Path) -> Output {
     Command::new(teleopd_bin())
         .args(args)
@@ -60,7 +51,7 @@ fn inspect_json(file: &Path) -> Value {
         o.status.success(),
         "inspect {}: {}",
         file.display(),
-        text(&o)
+        output_text(&o)
     );
     serde_json::from_slice(&o.stdout).expect("inspect --json prints JSON")
 }
@@ -75,43 +66,10 @@ fn channel_messages(inspection: &Value, topic: &str) -> u64 {
         .unwrap_or(0)
 }
 
-fn recordings(dir: &Path) -> Vec<PathBuf> {
-    let mut files: Vec<PathBuf> = fs::read_dir(dir)
-        .map(|d| {
-            d.flatten()
-                .map(|e| e.path())
-                .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
-                .collect()
-        })
-        .unwrap_or_default();
-    files.sort();
-    files
-}
-
-/// The demo (config/teleopd.toml, recorder on) run for a few seconds and
-/// stopped with SIGTERM; its one recording. Recorded once per test process.
-struct DemoRecording {
-    _dir: tempfile::TempDir,
-    file: PathBuf,
-}
-
+/// The demo recorded once per test process (4 s).
 fn demo_recording() -> &'static DemoRecording {
     static R: OnceLock<DemoRecording> = OnceLock::new();
-    R.get_or_init(|| {
-        let mut d = Daemon::start(&unique_prefix("rec"), Some(&demo_config()));
-        d.wait_all_up(5);
-        std::thread::sleep(Duration::from_secs(4));
-        let (exit, _) = d
-            .stop_with(Signal::SIGTERM, Duration::from_secs(10))
-            .expect("teleopd run stops on SIGTERM");
-        assert!(exit.success(), "teleopd run: {exit}\n{}", d.stderr());
-        let files = recordings(&d.dir.path().join("sessions"));
-        assert_eq!(files.len(), 1, "one recording expected: {files:?}");
-        let file = files[0].clone();
-        // Keep the directory (and the file) for the other tests.
-        let dir = std::mem::replace(&mut d.dir, tempfile::tempdir().expect("tempdir"));
-        DemoRecording { _dir: dir, file }
-    })
+    R.get_or_init(|| record_demo("rec", 4.0))
 }
 
 #[test]
@@ -179,7 +137,7 @@ fn demo_recording_is_complete_gap_free_and_readable_by_python() {
         .arg(&rec.file)
         .output()
         .expect("python");
-    assert!(o.status.success(), "{}", text(&o));
+    assert!(o.status.success(), "{}", output_text(&o));
     let bus_messages: u64 = i["channels"]
         .as_array()
         .expect("channels")
@@ -273,7 +231,7 @@ fn replay_drives_the_simulated_hands() {
         std::thread::sleep(Duration::from_micros(500));
     }
     let out = child.wait_with_output().expect("replay output");
-    assert!(out.status.success(), "{}", text(&out));
+    assert!(out.status.success(), "{}", output_text(&out));
 
     // Downstream cannot tell a replay from the live source: the same inputs
     // give the same commands, bit for bit, for every frame.
@@ -283,11 +241,22 @@ fn replay_drives_the_simulated_hands() {
         got.len(),
         recorded.len()
     );
+    // The recorded run was stopped with SIGTERM: its retarget stage may have
+    // stopped before answering the last frame or two, which the replay
+    // answers. Anything else must have been recorded.
+    let last_recorded = recorded.keys().max().copied().unwrap_or(0);
     let mut same = 0;
+    let mut compared = 0;
     for c in &got {
-        let r = recorded
-            .get(&c.header.sequence)
-            .unwrap_or_else(|| panic!("command for frame {} not recorded", c.header.sequence));
+        let Some(r) = recorded.get(&c.header.sequence) else {
+            assert!(
+                c.header.sequence > last_recorded,
+                "command for frame {} not recorded",
+                c.header.sequence
+            );
+            continue;
+        };
+        compared += 1;
         assert_eq!(c.kind, command_kind::POSITIONS);
         let n = c.count as usize;
         if c.positions[..n]
@@ -369,7 +338,7 @@ fn sigkill_of_the_recorder_leaves_a_recoverable_file() {
     // The killed file has no footer: a clear error that says what to do.
     let o = teleopd(&["inspect"], killed);
     assert!(!o.status.success());
-    let msg = text(&o);
+    let msg = output_text(&o);
     assert!(msg.contains("teleopd recover"), "{msg}");
     assert!(msg.contains(&*killed.to_string_lossy()), "{msg}");
 
@@ -381,7 +350,7 @@ fn sigkill_of_the_recorder_leaves_a_recoverable_file() {
         .arg(&out)
         .output()
         .expect("teleopd recover");
-    assert!(o.status.success(), "{}", text(&o));
+    assert!(o.status.success(), "{}", output_text(&o));
     let i = inspect_json(&out);
     // Everything up to the last flush (≥ 1 s of the ~2.5 s) survived.
     let landmarks = channel_messages(&i, "teleop/right/landmarks");

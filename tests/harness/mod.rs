@@ -311,3 +311,51 @@ pub fn demo_config() -> String {
     assert!(text.contains("status_interval_ms = 500"));
     text.replacen("status_interval_ms = 500", "status_interval_ms = 200", 1)
 }
+
+/// Stdout and stderr of a finished command, for assertion messages.
+pub fn output_text(o: &std::process::Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// The `.mcap` files in `dir`, by name (= start time).
+pub fn recordings(dir: &Path) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = fs::read_dir(dir)
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.path())
+                .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+                .collect()
+        })
+        .unwrap_or_default();
+    files.sort();
+    files
+}
+
+/// A recording of the demo pipeline (config/teleopd.toml, recorder on) and
+/// the directory it lives in.
+pub struct DemoRecording {
+    pub dir: tempfile::TempDir,
+    pub file: PathBuf,
+}
+
+/// Run the demo for `seconds` once every stage is up, stop it with SIGTERM
+/// and return its one recording.
+pub fn record_demo(tag: &str, seconds: f64) -> DemoRecording {
+    let mut d = Daemon::start(&unique_prefix(tag), Some(&demo_config()));
+    d.wait_all_up(5);
+    std::thread::sleep(Duration::from_secs_f64(seconds));
+    let (exit, _) = d
+        .stop_with(Signal::SIGTERM, Duration::from_secs(10))
+        .expect("teleopd run stops on SIGTERM");
+    assert!(exit.success(), "teleopd run: {exit}\n{}", d.stderr());
+    let files = recordings(&d.dir.path().join("sessions"));
+    assert_eq!(files.len(), 1, "one recording expected: {files:?}");
+    let file = files[0].clone();
+    // The daemon is done; keep its directory (and the file) for the caller.
+    let dir = std::mem::replace(&mut d.dir, tempfile::tempdir().expect("tempdir"));
+    DemoRecording { dir, file }
+}

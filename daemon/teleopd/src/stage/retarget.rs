@@ -254,13 +254,11 @@ pub fn run(loaded: &Loaded) -> Result<()> {
     tracing::info!(hands = core.hand_count(), "retarget stage running");
     metrics.report(&status, stage_state::RUNNING, monotonic_ns())?;
 
+    let waits: Vec<&dyn Wakeable> = inlets.iter().map(|i| i as &dyn Wakeable).collect();
     loop {
-        let waits: Vec<&dyn Wakeable> = inlets.iter().map(|i| i as &dyn Wakeable).collect();
         let wake = bus.wait(&waits, Duration::from_nanos(interval_ns))?;
-        drop(waits);
-        if wake == Wake::Terminate {
-            break;
-        }
+        // On SIGTERM the sources have already stopped: answer the frames they
+        // sent before stopping, then stop.
         for (si, inlet) in inlets.iter().enumerate() {
             while let Some(msg) = inlet.try_recv()? {
                 core.on_landmarks(si, &msg, &mut metrics, &mut |key, targets, command| {
@@ -268,6 +266,9 @@ pub fn run(loaded: &Loaded) -> Result<()> {
                     t.send(targets).is_ok() & c.send(command).is_ok()
                 });
             }
+        }
+        if wake == Wake::Terminate {
+            break;
         }
         metrics.report_if_due(&status, interval_ns, stage_state::RUNNING)?;
     }
