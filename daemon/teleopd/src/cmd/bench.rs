@@ -435,6 +435,8 @@ fn landmarks_side(spec: &HandSpec) -> Side {
 
 fn run_node(a: NodeArgs) -> Result<()> {
     let spec = hand_specs::load(&a.hand)?;
+    // As the hand stage does (both transports alike).
+    crate::realtime::tight_timers("bench");
     if a.realtime {
         use thread_priority::{
             RealtimeThreadSchedulePolicy, ThreadPriority, ThreadSchedulePolicy,

@@ -65,6 +65,7 @@ pub fn run(loaded: &Loaded, spec_name: &str) -> Result<()> {
     let interval_ns = loaded.config.daemon.status_interval_ms * 1_000_000;
     let mut sim = HandSim::new(&spec, &hc.sim, monotonic_ns())
         .with_context(|| format!("simulated hand {}", spec.name))?;
+    crate::realtime::tight_timers(&name);
     if loaded.config.daemon.realtime {
         crate::realtime::request_fifo(&name);
     }
