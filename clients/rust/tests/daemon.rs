@@ -7,58 +7,15 @@
 //! prefix set; the child subscribes and checks, the parent owns the daemon
 //! and kills it on every exit path.
 
-use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use teleopd_client::prelude::*;
 use teleopd_client::{PREFIX_ENV, SCHEMA_VERSION};
+use teleopd_tests::teleopd_bin;
 
 const CHILD_ENV: &str = "TELEOPD_CLIENT_TEST_CHILD";
 const MESSAGES: usize = 100;
-
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .ancestors()
-        .nth(2)
-        .expect("clients/rust lies two levels below the root")
-        .to_path_buf()
-}
-
-/// `teleopd`, built once per test process into this test's target dir, with
-/// the profile that built the test (as `teleopd_tests::teleopd_bin`).
-fn teleopd_bin() -> &'static Path {
-    static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| {
-        if let Some(p) = std::env::var_os("TELEOPD_BIN") {
-            return PathBuf::from(p);
-        }
-        let exe = std::env::current_exe().expect("current_exe");
-        let profile_dir = exe
-            .parent()
-            .and_then(Path::parent)
-            .expect("test executable lives in <target>/<profile>/deps");
-        let target_dir = profile_dir.parent().expect("<target>/<profile>");
-        let profile = match profile_dir.file_name().and_then(|n| n.to_str()) {
-            Some("debug") => "test".to_string(),
-            Some(other) => other.to_string(),
-            None => "dev".to_string(),
-        };
-        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-        let status = Command::new(cargo)
-            .args(["build", "--quiet", "-p", "teleopd", "--profile", &profile])
-            .arg("--target-dir")
-            .arg(target_dir)
-            .current_dir(repo_root())
-            .status()
-            .expect("running cargo build -p teleopd");
-        assert!(status.success(), "cargo build -p teleopd failed");
-        let bin = profile_dir.join(format!("teleopd{}", std::env::consts::EXE_SUFFIX));
-        assert!(bin.exists(), "{} was not built", bin.display());
-        bin
-    })
-}
 
 /// The daemon, killed (whole process group) when dropped.
 struct Daemon {

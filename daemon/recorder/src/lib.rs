@@ -28,7 +28,7 @@ pub use codec::{
 pub use image::{IMAGE_HEADROOM, ImageBuffer, ImageInfo};
 pub use inspect::{ChannelInfo, InspectError, Inspection, RecoverReport, inspect, recover};
 pub use recorder::{
-    ChannelGaps, Compression, Recorder, RecorderError, RecorderOptions, RecordingSummary,
+    ChannelGaps, Compression, Recorder, RecorderError, RecorderOptions, RecordingSummary, UtcTime,
 };
 pub use run::{Discovery, RunError, run_recorder};
 pub use session::{

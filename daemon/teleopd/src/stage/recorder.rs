@@ -2,14 +2,14 @@
 //! publishes and writes them to MCAP with `teleopd_recorder`. It is started
 //! before the sources (so it sees every message) and stopped last.
 
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 use teleopd_bus::{Bus, monotonic_ns};
 use teleopd_hand_spec::JointKind;
 use teleopd_ipc_schemas::{StageStatus, service, stage_state};
 use teleopd_recorder::{
-    Compression, Discovery, MessageKind, RecorderOptions, ServiceSpec, run_recorder,
+    Compression, Discovery, MessageKind, RecorderOptions, ServiceSpec, UtcTime, run_recorder,
 };
 
 use crate::config::Loaded;
@@ -119,31 +119,6 @@ fn discovered(service: &str, kind: MessageKind) -> Option<ServiceSpec> {
     })
 }
 
-/// `YYYY-MM-DDTHH-MM-SSZ` for file names (UTC; no time-zone database needed).
-pub fn utc_stamp(t: SystemTime) -> String {
-    let secs = t
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0) as i64;
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    // Civil-from-days (H. Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}-{:02}-{:02}Z",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
-}
-
 pub fn run(loaded: &Loaded) -> Result<()> {
     let rc = &loaded.config.recorder;
     let bus = Bus::new(STAGE)?;
@@ -158,7 +133,7 @@ pub fn run(loaded: &Loaded) -> Result<()> {
         attachments.push((format!("hand-specs/{}.toml", spec.name), text.into_bytes()));
     }
     let options = RecorderOptions {
-        base_name: utc_stamp(SystemTime::now()),
+        base_name: UtcTime::now().file_stamp(),
         compression: match rc.compression.as_str() {
             "lz4" => Compression::Lz4,
             "none" => Compression::None,
@@ -237,14 +212,10 @@ mod tests {
 
     #[test]
     fn utc_stamps() {
-        assert_eq!(utc_stamp(UNIX_EPOCH), "1970-01-01T00-00-00Z");
-        assert_eq!(
-            utc_stamp(UNIX_EPOCH + Duration::from_secs(1_797_262_496)),
-            "2026-12-14T15-34-56Z"
-        );
-        assert_eq!(
-            utc_stamp(UNIX_EPOCH + Duration::from_secs(951_782_400)),
-            "2000-02-29T00-00-00Z"
-        );
+        let stamp = |s| UtcTime::from_unix_seconds(s).file_stamp();
+        assert_eq!(stamp(0), "1970-01-01T00-00-00Z");
+        assert_eq!(stamp(1_797_262_496), "2026-12-14T15-34-56Z");
+        assert_eq!(stamp(951_782_400), "2000-02-29T00-00-00Z");
+        assert_eq!(stamp(-1), "1969-12-31T23-59-59Z");
     }
 }
