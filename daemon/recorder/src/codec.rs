@@ -413,136 +413,116 @@ const ZERO_NAME: Name = Name {
     bytes: [0; NAME_LEN],
 };
 
-impl Message for HandLandmarks {
-    const KIND: MessageKind = MessageKind::HandLandmarks;
-    fn zeroed() -> Self {
-        Self {
-            header: ZERO_HEADER,
-            side: 0,
-            format: 0,
-            valid: 0,
-            _pad: 0,
-            tracker_status: 0,
-            confidence: 0.0,
-            _pad2: 0,
-            points: [[0.0; 3]; LANDMARKS],
-            wrist_position: [0.0; 3],
-            wrist_orientation: [0.0; 4],
+/// `impl Message` for an ipc-schemas type (its `MessageKind` has its name):
+/// the kind, the all-zero value, the header.
+macro_rules! message {
+    ($t:ident, $zeroed:expr) => {
+        impl Message for $t {
+            const KIND: MessageKind = MessageKind::$t;
+            fn zeroed() -> Self {
+                $zeroed
+            }
+            fn header(&self) -> &Header {
+                &self.header
+            }
         }
-    }
-    fn header(&self) -> &Header {
-        &self.header
-    }
+    };
 }
 
-impl Message for WristPose {
-    const KIND: MessageKind = MessageKind::WristPose;
-    fn zeroed() -> Self {
-        Self {
-            header: ZERO_HEADER,
-            side: 0,
-            updated: 0,
-            clamped: 0,
-            _pad: 0,
-            status: 0,
-            position: [0.0; 3],
-            orientation: [0.0; 4],
-        }
+message!(HandLandmarks, {
+    Self {
+        header: ZERO_HEADER,
+        side: 0,
+        format: 0,
+        valid: 0,
+        _pad: 0,
+        tracker_status: 0,
+        confidence: 0.0,
+        _pad2: 0,
+        points: [[0.0; 3]; LANDMARKS],
+        wrist_position: [0.0; 3],
+        wrist_orientation: [0.0; 4],
     }
-    fn header(&self) -> &Header {
-        &self.header
-    }
-}
+});
 
-impl Message for JointTargets {
-    const KIND: MessageKind = MessageKind::JointTargets;
-    fn zeroed() -> Self {
-        Self {
-            header: ZERO_HEADER,
-            hand_spec: ZERO_NAME,
-            count: 0,
-            filter: 0,
-            converged: 0,
-            _pad: 0,
-            positions: [0.0; MAX_JOINTS],
-            raw: [0.0; MAX_JOINTS],
-            residual_mm: 0.0,
-            solve_ns: 0,
-            iterations: 0,
-            _pad2: 0,
-        }
+message!(WristPose, {
+    Self {
+        header: ZERO_HEADER,
+        side: 0,
+        updated: 0,
+        clamped: 0,
+        _pad: 0,
+        status: 0,
+        position: [0.0; 3],
+        orientation: [0.0; 4],
     }
-    fn header(&self) -> &Header {
-        &self.header
-    }
-}
+});
 
-impl Message for HandCommand {
-    const KIND: MessageKind = MessageKind::HandCommand;
-    fn zeroed() -> Self {
-        Self {
-            header: ZERO_HEADER,
-            hand_spec: ZERO_NAME,
-            kind: 0,
-            _pad: [0; 3],
-            count: 0,
-            positions: [0.0; MAX_JOINTS],
-            registers: Registers {
-                angle: [0; MAX_ACTUATORS],
-                speed: [0; MAX_ACTUATORS],
-                force: [0; MAX_ACTUATORS],
-            },
-        }
+message!(JointTargets, {
+    Self {
+        header: ZERO_HEADER,
+        hand_spec: ZERO_NAME,
+        count: 0,
+        filter: 0,
+        converged: 0,
+        _pad: 0,
+        positions: [0.0; MAX_JOINTS],
+        raw: [0.0; MAX_JOINTS],
+        residual_mm: 0.0,
+        solve_ns: 0,
+        iterations: 0,
+        _pad2: 0,
     }
-    fn header(&self) -> &Header {
-        &self.header
-    }
-}
+});
 
-impl Message for HandState {
-    const KIND: MessageKind = MessageKind::HandState;
-    fn zeroed() -> Self {
-        Self {
-            header: ZERO_HEADER,
-            hand_spec: ZERO_NAME,
-            count: 0,
-            watchdog: 0,
-            _pad: [0; 3],
-            position: [0.0; MAX_JOINTS],
-            velocity: [0.0; MAX_JOINTS],
-            effort: [0.0; MAX_JOINTS],
-            registers: [0; MAX_ACTUATORS],
-            last_command_sequence: 0,
-            wake_lateness_ns: 0,
-        }
+message!(HandCommand, {
+    Self {
+        header: ZERO_HEADER,
+        hand_spec: ZERO_NAME,
+        kind: 0,
+        _pad: [0; 3],
+        count: 0,
+        positions: [0.0; MAX_JOINTS],
+        registers: Registers {
+            angle: [0; MAX_ACTUATORS],
+            speed: [0; MAX_ACTUATORS],
+            force: [0; MAX_ACTUATORS],
+        },
     }
-    fn header(&self) -> &Header {
-        &self.header
-    }
-}
+});
 
-impl Message for StageStatus {
-    const KIND: MessageKind = MessageKind::StageStatus;
-    fn zeroed() -> Self {
-        Self {
-            header: ZERO_HEADER,
-            stage: ZERO_NAME,
-            pid: 0,
-            state: 0,
-            _pad: [0; 3],
-            received: 0,
-            published: 0,
-            dropped: 0,
-            rejected: 0,
-            rate_hz: 0.0,
-            latency: LatencySummary::default(),
-            counters: [0; 8],
-        }
+message!(HandState, {
+    Self {
+        header: ZERO_HEADER,
+        hand_spec: ZERO_NAME,
+        count: 0,
+        watchdog: 0,
+        _pad: [0; 3],
+        position: [0.0; MAX_JOINTS],
+        velocity: [0.0; MAX_JOINTS],
+        effort: [0.0; MAX_JOINTS],
+        registers: [0; MAX_ACTUATORS],
+        last_command_sequence: 0,
+        wake_lateness_ns: 0,
     }
-    fn header(&self) -> &Header {
-        &self.header
+});
+
+message!(StageStatus, {
+    Self {
+        header: ZERO_HEADER,
+        stage: ZERO_NAME,
+        pid: 0,
+        state: 0,
+        _pad: [0; 3],
+        received: 0,
+        published: 0,
+        dropped: 0,
+        rejected: 0,
+        rate_hz: 0.0,
+        latency: LatencySummary::default(),
+        counters: [0; 8],
     }
-}
+});
 
 // ---------------------------------------------------------------- encoder
 
