@@ -327,29 +327,23 @@ impl HandSpec {
     }
 }
 
-/// Turns text into a [`HandSpec`], remembering where each thing was written.
-struct Builder<'a> {
-    text: &'a str,
-    path: &'a Path,
-}
+/// Line numbers in TOML text, for errors that name `file:line: field` (hand
+/// specs here, the daemon config in `teleopd`).
+#[derive(Debug, Clone, Copy)]
+pub struct TomlLines<'a>(pub &'a str);
 
-impl<'a> Builder<'a> {
-    fn new(text: &'a str, path: &'a Path) -> Self {
-        Self { text, path }
+impl TomlLines<'_> {
+    /// The 1-based line of byte `offset`.
+    pub fn line_of(&self, offset: usize) -> usize {
+        self.0[..offset.min(self.0.len())].matches('\n').count() + 1
     }
 
-    fn line_of(&self, offset: usize) -> usize {
-        self.text[..offset.min(self.text.len())]
-            .matches('\n')
-            .count()
-            + 1
-    }
-
-    /// The line of `key = ...` in the table that starts at `span` (sub-tables
-    /// included), else the table's first line.
-    fn line_in(&self, span: &Range<usize>, key: &str) -> usize {
-        let start = span.start.min(self.text.len());
-        let body = &self.text[start..];
+    /// The line of `key = ...` in the table that starts at `span` (its
+    /// sub-tables included, up to the next other table), else the table's
+    /// first line.
+    pub fn line_in(&self, span: &Range<usize>, key: &str) -> usize {
+        let start = span.start.min(self.0.len());
+        let body = &self.0[start..];
         let header = body
             .lines()
             .next()
@@ -379,6 +373,26 @@ impl<'a> Builder<'a> {
             offset += l.len();
         }
         self.line_of(start)
+    }
+}
+
+/// Turns text into a [`HandSpec`], remembering where each thing was written.
+struct Builder<'a> {
+    text: &'a str,
+    path: &'a Path,
+}
+
+impl<'a> Builder<'a> {
+    fn new(text: &'a str, path: &'a Path) -> Self {
+        Self { text, path }
+    }
+
+    fn line_of(&self, offset: usize) -> usize {
+        TomlLines(self.text).line_of(offset)
+    }
+
+    fn line_in(&self, span: &Range<usize>, key: &str) -> usize {
+        TomlLines(self.text).line_in(span, key)
     }
 
     /// The line where `key = "value"` (or just `"value"`) is written at or after

@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Result, anyhow};
 use serde::Deserialize;
+use teleopd_hand_spec::TomlLines;
 use toml::Spanned;
 
 use crate::hand_specs;
@@ -309,28 +310,11 @@ struct Located<'a> {
 
 impl Located<'_> {
     fn line_of(&self, offset: usize) -> usize {
-        self.text[..offset.min(self.text.len())]
-            .matches('\n')
-            .count()
-            + 1
+        TomlLines(self.text).line_of(offset)
     }
 
-    /// Line of `key = ` in the table that starts at `span` (up to the next
-    /// table header), else the table's first line.
     fn line_in(&self, span: &Range<usize>, key: &str) -> usize {
-        let start = span.start.min(self.text.len());
-        let mut offset = start;
-        for (n, l) in self.text[start..].split_inclusive('\n').enumerate() {
-            let t = l.trim_start();
-            if n > 0 && t.starts_with('[') {
-                break;
-            }
-            if t.starts_with(key) && t[key.len()..].trim_start().starts_with('=') {
-                return self.line_of(offset);
-            }
-            offset += l.len();
-        }
-        self.line_of(start)
+        TomlLines(self.text).line_in(span, key)
     }
 
     fn err(&self, line: usize, field: &str, msg: impl std::fmt::Display) -> anyhow::Error {
