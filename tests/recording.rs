@@ -3,7 +3,8 @@
 //! package; a replay of it drives the simulated hands of another daemon
 //! exactly as the live source did; SIGKILL of the recorder mid-session leaves
 //! a file that `teleopd recover` turns into a valid one while the restarted
-//! recorder goes on in a new file.
+//! recorder goes on in a new file; a stream that appears while recording is
+//! picked up.
 
 mod harness;
 
@@ -372,4 +373,53 @@ fn sigkill_of_the_recorder_leaves_a_recoverable_file() {
         channel_messages(&i, "teleop/right/shadow/state") > 250,
         "{i:#}"
     );
+}
+
+#[test]
+fn a_stream_that_appears_later_is_recorded_too() {
+    let _g = serial();
+    let prefix = unique_prefix("dis");
+    let mut d = Daemon::start(&prefix, Some(&demo_config()));
+    d.wait_all_up(5);
+    // A plug-in (this test) starts publishing a stream the demo does not have:
+    // a left Shadow hand's state, 2.5 s at 200 Hz.
+    let topic = service::state("left", "shadow");
+    let bus = observer(&prefix);
+    let outlet = bus.outlet::<HandState>(&topic).expect("outlet");
+    let mut m = <HandState as teleopd_recorder::Message>::zeroed();
+    m.hand_spec = teleopd_ipc_schemas::Name::new("shadow_left");
+    m.count = 24;
+    let start = Instant::now();
+    let mut seq = 0;
+    while start.elapsed() < Duration::from_millis(2500) {
+        let t = teleopd_bus::monotonic_ns();
+        m.header = teleopd_ipc_schemas::Header::new(0x5eed, seq, t, t);
+        m.position[3] = seq as f64 * 1e-3;
+        outlet.send(&m).expect("send");
+        seq += 1;
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let (exit, _) = d
+        .stop_with(Signal::SIGTERM, Duration::from_secs(10))
+        .expect("teleopd run stops on SIGTERM");
+    assert!(exit.success(), "{exit}\n{}", d.stderr());
+    let files = recordings(&d.dir.path().join("sessions"));
+    assert_eq!(files.len(), 1, "{files:?}");
+    let i = inspect_json(&files[0]);
+    // Found within about a second (the recorder lists the bus once a second);
+    // everything after that is in the file, without gaps.
+    let n = channel_messages(&i, &topic);
+    assert!(
+        (150..=seq).contains(&n),
+        "{n} of {seq} late-stream messages recorded"
+    );
+    let g = i["gaps"][&topic]
+        .as_str()
+        .expect("gaps entry for the late stream");
+    assert!(g.contains(" gaps=0 "), "{g}");
+    // With the Foxglove JointState derived from it, named from shadow_left.
+    let js = format!("{topic}/joint_state");
+    assert_eq!(channel_messages(&i, &js), n, "{i:#}");
+    // And the demo's own streams are unaffected.
+    assert!(channel_messages(&i, "teleop/right/shadow/state") > 1000);
 }
