@@ -35,6 +35,12 @@ struct Args {
     /// Only the modes whose name contains this (e.g. `none`), plus the raw baseline.
     #[arg(long)]
     only: Option<String>,
+    /// Instead of the file-write comparison: publish the bus streams (no
+    /// camera: the bus has no image type yet) over iceoryx2 in real time for
+    /// this many seconds into the recorder stage loop (`run_recorder`, zstd,
+    /// Foxglove channels), and report drops and the recorder thread's CPU.
+    #[arg(long)]
+    live: Option<f64>,
     /// Passes per mode (the median is reported).
     #[arg(long, default_value_t = 3)]
     passes: usize,
@@ -267,6 +273,129 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// CPU seconds of the calling thread (utime + stime).
+fn thread_cpu_s() -> f64 {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").unwrap();
+    let rest = &stat[stat.rfind(')').unwrap() + 2..];
+    let f: Vec<&str> = rest.split(' ').collect();
+    (f[11].parse::<f64>().unwrap() + f[12].parse::<f64>().unwrap()) / 100.0
+}
+
+/// The bus streams in real time (absolute 2 ms ticks) through iceoryx2 into
+/// `run_recorder` on this thread; a publisher thread plays the stages.
+fn live(seconds: f64, dir: &std::path::Path) {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::time::Duration;
+    use teleopd_bus::{Bus, monotonic_ns};
+
+    let root = format!("recorder-bench-{}", std::process::id());
+    let specs: Vec<ServiceSpec> = services()
+        .into_iter()
+        .map(|s| ServiceSpec::new(s.service.replacen("teleop", &root, 1), s.kind))
+        .collect();
+    let l = load();
+    let ready = Arc::new(AtomicBool::new(false));
+    let done = Arc::new(AtomicBool::new(false));
+    let publisher = {
+        let (ready, done, specs) = (ready.clone(), done.clone(), specs.clone());
+        let (landmarks, command, state) = (l.landmarks, l.command, l.state);
+        std::thread::spawn(move || -> u64 {
+            let bus = Bus::new("recorder-bench-pub").unwrap();
+            let lm: Vec<_> = [0, 3]
+                .map(|i| bus.outlet::<HandLandmarks>(&specs[i].service).unwrap())
+                .into();
+            let cmd: Vec<_> = [1, 4]
+                .map(|i| bus.outlet::<HandCommand>(&specs[i].service).unwrap())
+                .into();
+            let st: Vec<_> = [2, 5]
+                .map(|i| bus.outlet::<HandState>(&specs[i].service).unwrap())
+                .into();
+            while !ready.load(Ordering::Acquire) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            let t0 = monotonic_ns();
+            let ticks = (seconds * 500.0) as u64;
+            let mut sent = 0;
+            let mut lm_seq = 0u64;
+            for k in 0..ticks {
+                let due = t0 + k * 2_000_000;
+                let now = monotonic_ns();
+                if due > now {
+                    std::thread::sleep(Duration::from_nanos(due - now));
+                }
+                let t = monotonic_ns();
+                for hand in 0..2 {
+                    let mut c = command;
+                    c.header = Header::new(hand as u32, k, t, t);
+                    cmd[hand].send(&c).unwrap();
+                    let mut s = state;
+                    s.header = Header::new(hand as u32, k, t, t);
+                    st[hand].send(&s).unwrap();
+                    sent += 2;
+                }
+                while lm_seq * 1_000_000_000 / 90 <= k * 2_000_000 {
+                    for (hand, o) in lm.iter().enumerate() {
+                        let mut m = landmarks;
+                        m.side = hand as u8;
+                        m.header = Header::new(hand as u32, lm_seq, t, t);
+                        o.send(&m).unwrap();
+                        sent += 1;
+                    }
+                    lm_seq += 1;
+                }
+            }
+            done.store(true, Ordering::Release);
+            sent
+        })
+    };
+    let bus = Bus::new("recorder-bench-rec").unwrap();
+    let mut cpu0 = None;
+    let mut finished_at = None;
+    let summary = teleopd_recorder::run_recorder(
+        &bus,
+        &specs,
+        dir,
+        RecorderOptions::default(),
+        None,
+        |rec| {
+            // Subscribed: start the clock and the publisher.
+            if cpu0.is_none() {
+                cpu0 = Some((thread_cpu_s(), Instant::now()));
+                ready.store(true, Ordering::Release);
+            }
+            // Drain for a moment after the publisher is done, then stop.
+            if done.load(Ordering::Acquire) {
+                let at = *finished_at.get_or_insert_with(Instant::now);
+                return at.elapsed() < Duration::from_millis(300) && rec.messages() > 0;
+            }
+            true
+        },
+    )
+    .unwrap();
+    let (c0, w0) = cpu0.unwrap();
+    let (cpu, wall) = (thread_cpu_s() - c0, w0.elapsed().as_secs_f64());
+    let sent = publisher.join().unwrap();
+    let gaps: u64 = summary.gaps.iter().map(|g| g.gaps).sum();
+    let size: u64 = summary
+        .files
+        .iter()
+        .map(|f| std::fs::metadata(f).unwrap().len())
+        .sum();
+    println!(
+        "live over iceoryx2, {seconds} s: 2×90 Hz landmarks, 2×500 Hz commands + states (zstd, Foxglove channels)"
+    );
+    println!(
+        "sent {sent}, recorded {}, sequence gaps {gaps}, file {:.1} MB, recorder thread {:.1} % of one core",
+        summary.messages,
+        size as f64 / 1e6,
+        cpu / wall * 100.0
+    );
+    for f in summary.files {
+        let _ = std::fs::remove_file(f);
+    }
+}
+
 fn main() {
     let args = Args::parse();
     let (seconds, images) = (args.seconds, !args.no_images);
@@ -274,6 +403,11 @@ fn main() {
         .dir
         .join(format!("teleopd-recorder-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
+    if let Some(seconds) = args.live {
+        live(seconds, &dir);
+        let _ = std::fs::remove_dir_all(&dir);
+        return;
+    }
     let mut l = load();
     println!(
         "{seconds} s of load: 2×90 Hz landmarks, 2×500 Hz commands + states{}; median of {} passes",
