@@ -284,18 +284,7 @@ fn count_json_gap(g: &mut ChannelGaps, last: &mut BTreeMap<u32, u64>, data: &[u8
         return;
     };
     let src = src as u32;
-    g.messages += 1;
-    match last.insert(src, seq) {
-        Some(prev) if seq > prev => {
-            let gap = seq - prev - 1;
-            if gap > 0 {
-                g.gaps += gap;
-                *g.by_source.entry(src).or_default() += gap;
-            }
-        }
-        Some(_) => g.resets += 1,
-        None => {}
-    }
+    g.count(src, last.insert(src, seq), seq);
 }
 
 /// One channel of an [`Inspection`].

@@ -113,6 +113,31 @@ pub struct ChannelGaps {
     pub by_source: BTreeMap<u32, u64>,
 }
 
+impl ChannelGaps {
+    pub(crate) fn new(service: &str) -> Self {
+        Self {
+            service: service.to_string(),
+            ..Default::default()
+        }
+    }
+
+    /// Count a message with sequence `seq` from `source`, `last` being that
+    /// source's previous sequence on this channel.
+    pub(crate) fn count(&mut self, source: u32, last: Option<u64>, seq: u64) {
+        let (gap, reset) = match last {
+            Some(prev) if seq > prev => (seq - prev - 1, false),
+            Some(_) => (0, true),
+            None => (0, false),
+        };
+        self.messages += 1;
+        self.gaps += gap;
+        self.resets += u64::from(reset);
+        if gap > 0 {
+            *self.by_source.entry(source).or_default() += gap;
+        }
+    }
+}
+
 /// What a finished recording wrote.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct RecordingSummary {
@@ -312,10 +337,7 @@ impl Recorder {
             seq: vec![SeqState::default(); services.len()],
             gaps: services
                 .iter()
-                .map(|s| ChannelGaps {
-                    service: s.service.clone(),
-                    ..Default::default()
-                })
+                .map(|s| ChannelGaps::new(&s.service))
                 .collect(),
             messages: 0,
             failed: false,
@@ -382,10 +404,7 @@ impl Recorder {
             gaps: self
                 .services
                 .iter()
-                .map(|s| ChannelGaps {
-                    service: s.service.clone(),
-                    ..Default::default()
-                })
+                .map(|s| ChannelGaps::new(&s.service))
                 .collect(),
             images: Vec::new(),
         });
@@ -436,10 +455,7 @@ impl Recorder {
         let seg = self.segment.as_mut().expect("a segment is open");
         let channels = add_channels(&mut seg.writer, &spec, self.options.foxglove_channels);
         let channels = channels.map_err(|source| self.fail(source))?;
-        let gaps = ChannelGaps {
-            service: spec.service.clone(),
-            ..Default::default()
-        };
+        let gaps = ChannelGaps::new(&spec.service);
         let seg = self.segment.as_mut().expect("a segment is open");
         seg.channels.push(channels);
         seg.gaps.push(gaps.clone());
@@ -565,11 +581,7 @@ impl Recorder {
         let track = match self.images.iter().position(|(g, _)| g.service == topic) {
             Some(i) => i,
             None => {
-                let gaps = ChannelGaps {
-                    service: topic.to_string(),
-                    ..Default::default()
-                };
-                self.images.push((gaps, None));
+                self.images.push((ChannelGaps::new(topic), None));
                 self.images.len() - 1
             }
         };
@@ -587,29 +599,15 @@ impl Recorder {
                     });
                 let channel = added.map_err(|source| self.fail(source))?;
                 let seg = self.segment.as_mut().expect("a segment is open");
-                let gaps = ChannelGaps {
-                    service: topic.to_string(),
-                    ..Default::default()
-                };
-                seg.images.push((channel, gaps));
+                seg.images.push((channel, ChannelGaps::new(topic)));
                 seg.images.len() - 1
             }
         };
         let seg = self.segment.as_mut().expect("a segment is open");
         let (session_gaps, last) = &mut self.images[track];
-        let (gap, reset) = match *last {
-            Some(prev) if frame.sequence > prev => (frame.sequence - prev - 1, false),
-            Some(_) => (0, true),
-            None => (0, false),
-        };
-        *last = Some(frame.sequence);
+        let prev = last.replace(frame.sequence);
         for g in [session_gaps, &mut seg.images[slot].1] {
-            g.messages += 1;
-            g.gaps += gap;
-            g.resets += u64::from(reset);
-            if gap > 0 {
-                *g.by_source.entry(0).or_default() += gap;
-            }
+            g.count(0, prev, frame.sequence);
         }
         let header = MessageHeader {
             channel_id: seg.images[slot].0,
@@ -639,19 +637,9 @@ impl Recorder {
 
     fn count_gap(&mut self, service: usize, h: &teleopd_ipc_schemas::Header) {
         let last = self.seq[service].last.insert(h.source_id, h.sequence);
-        let (gap, reset) = match last {
-            Some(prev) if h.sequence > prev => (h.sequence - prev - 1, false),
-            Some(_) => (0, true),
-            None => (0, false),
-        };
         let seg = self.segment.as_mut().expect("a segment is open");
         for g in [&mut self.gaps[service], &mut seg.gaps[service]] {
-            g.messages += 1;
-            g.gaps += gap;
-            g.resets += u64::from(reset);
-            if gap > 0 {
-                *g.by_source.entry(h.source_id).or_default() += gap;
-            }
+            g.count(h.source_id, last, h.sequence);
         }
     }
 
