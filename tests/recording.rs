@@ -423,3 +423,42 @@ fn a_stream_that_appears_later_is_recorded_too() {
     // And the demo's own streams are unaffected.
     assert!(channel_messages(&i, "teleop/right/shadow/state") > 1000);
 }
+
+#[test]
+fn an_unwritable_recording_path_stops_recording_not_the_pipeline() {
+    let _g = serial();
+    // A path below a regular file cannot be created, not even by root.
+    let blocker = tempfile::NamedTempFile::new().expect("temp file");
+    let dir = blocker.path().join("sessions");
+    let config = demo_config().replacen(
+        "dir = \"sessions\"",
+        &format!("dir = \"{}\"", dir.display()),
+        1,
+    );
+    assert!(config.contains(&*dir.to_string_lossy()));
+    let mut d = Daemon::start(&unique_prefix("unw"), Some(&config));
+    // Not held up by the recorder: every stage up well within the supervisor's
+    // 5 s wait for a recorder that never subscribes.
+    let started = Instant::now();
+    d.wait_all_up(5);
+    assert!(
+        started.elapsed() < Duration::from_secs(4),
+        "{:?}",
+        started.elapsed()
+    );
+    // Commands keep reaching the hands; the recorder stays up, idle, flagged.
+    let doc = d.wait_status("hands receive commands", Duration::from_secs(10), |doc| {
+        field(doc, "hand-shadow_right", "received") > 50 && counter(doc, "recorder", "failed") == 1
+    });
+    assert_eq!(field(&doc, "recorder", "restarts"), 0, "{doc:#}");
+    assert_eq!(stage(&doc, "recorder")["up"], true);
+    let (exit, _) = d
+        .stop_with(Signal::SIGTERM, Duration::from_secs(10))
+        .expect("teleopd run stops on SIGTERM");
+    assert!(exit.success(), "{exit}\n{}", d.stderr());
+    let log = d.stderr();
+    assert!(
+        log.contains("recording stopped") && log.contains(&*dir.to_string_lossy()),
+        "{log}"
+    );
+}

@@ -415,6 +415,8 @@ fn counter_names(stage: &str, c: &[u64; 8]) -> HashMap<String, u64> {
             "lateness_max_ns",
             "watchdog_state",
         ]
+    } else if stage == recorder::STAGE {
+        &recorder::COUNTER_NAMES
     } else if stage == retarget::STAGE {
         &[
             "solve_errors",
@@ -474,6 +476,18 @@ fn status_line(running: &[Running]) -> String {
                     s.rate_hz,
                     s.latency.p99_ns as f64 / 1e6
                 ));
+            }
+            (Some(_), Some(s)) if r.spec.name == recorder::STAGE => {
+                let c = &s.counters;
+                parts.push(if c[recorder::counter::FAILED] > 0 {
+                    format!("{short} FAILED (see log)")
+                } else {
+                    format!(
+                        "{short} {:.0}msg/s gaps {}",
+                        s.rate_hz,
+                        c[recorder::counter::GAPS]
+                    )
+                });
             }
             (Some(_), Some(s)) => parts.push(format!("{short} {:.0}Hz", s.rate_hz)),
             (Some(_), None) => parts.push(format!("{short} starting")),

@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use teleopd_bus::{Bus, monotonic_ns};
 use teleopd_hand_spec::JointKind;
 use teleopd_ipc_schemas::{StageStatus, service, stage_state};
@@ -25,7 +25,12 @@ pub mod counter {
     pub const GAPS: usize = 1;
     pub const FILES: usize = 2;
     pub const SEQUENCE_RESETS: usize = 3;
+    /// 1 once recording has stopped on an error (disk full, unwritable path).
+    pub const FAILED: usize = 4;
 }
+
+/// Names of the counter slots, for `teleopd status`.
+pub const COUNTER_NAMES: [&str; 5] = ["messages", "gaps", "files", "sequence_resets", "failed"];
 
 /// Every service the configured pipeline publishes, with its message type.
 pub fn services(loaded: &Loaded) -> Result<Vec<ServiceSpec>> {
@@ -146,8 +151,11 @@ pub fn run(loaded: &Loaded) -> Result<()> {
         attachments,
         ..RecorderOptions::default()
     };
-    std::fs::create_dir_all(&rc.dir)
-        .with_context(|| format!("creating recording directory {}", rc.dir.display()))?;
+    if let Err(e) = std::fs::create_dir_all(&rc.dir) {
+        let e = anyhow::Error::new(e)
+            .context(format!("creating recording directory {}", rc.dir.display()));
+        return stay_up_without_recording(&bus, &status, &mut metrics, interval_ns, &e);
+    }
     // RUNNING is first reported from inside the loop, once every inlet is open:
     // the supervisor starts the sources only then.
     let mut reported = false;
@@ -173,24 +181,36 @@ pub fn run(loaded: &Loaded) -> Result<()> {
         }
         true
     });
-    metrics.stopping(&status);
     match result {
         Ok(summary) => {
             tracing::info!(files = ?summary.files, messages = summary.messages, "recording closed");
+            metrics.stopping(&status);
             Ok(())
         }
-        Err(e) => {
-            // Disk full or an unwritable path: recording stops, the pipeline
-            // keeps running. Stay up (idle) so the supervisor does not restart us.
-            tracing::error!("recording stopped: {e}");
-            loop {
-                if bus.wait(&[], Duration::from_millis(500))? == teleopd_bus::Wake::Terminate {
-                    return Ok(());
-                }
-                metrics.counters[counter::FILES] = 0;
-                let _ = metrics.report_if_due(&status, interval_ns, stage_state::RUNNING);
-            }
+        Err(e) => stay_up_without_recording(&bus, &status, &mut metrics, interval_ns, &e.into()),
+    }
+}
+
+/// Disk full or an unwritable path: recording stops with a clear error, the
+/// pipeline keeps running. The stage stays up, idle, reporting RUNNING with
+/// the `failed` counter set, so the supervisor neither waits for it nor
+/// restarts it in a loop; what was flushed stays readable (`teleopd recover`).
+fn stay_up_without_recording(
+    bus: &Bus,
+    status: &teleopd_bus::Outlet<StageStatus>,
+    metrics: &mut StageMetrics,
+    interval_ns: u64,
+    e: &anyhow::Error,
+) -> Result<()> {
+    tracing::error!("recording stopped: {e:#}");
+    metrics.counters[counter::FAILED] = 1;
+    let _ = metrics.report(status, stage_state::RUNNING, monotonic_ns());
+    loop {
+        if bus.wait(&[], Duration::from_millis(500))? == teleopd_bus::Wake::Terminate {
+            metrics.stopping(status);
+            return Ok(());
         }
+        let _ = metrics.report_if_due(status, interval_ns, stage_state::RUNNING);
     }
 }
 
