@@ -150,6 +150,12 @@ fn publish_all(a: &ReplayArgs, rec: &Session) -> Result<()> {
         .iter()
         .filter(|m| selected[m.channel])
         .collect();
+    if rec.channels.is_empty() {
+        bail!(
+            "`{}`: no teleopd bus channels (schemas teleopd.*) to replay; is it a teleopd recording?",
+            a.file.display()
+        );
+    }
     if messages.is_empty() {
         bail!("`{}`: no messages to replay", a.file.display());
     }
