@@ -25,6 +25,9 @@ use crate::hand_specs;
 use crate::stage::metrics::StageMetrics;
 use crate::stage::retarget::RetargetCore;
 
+/// How long the publishers stay up after the last message.
+const LINGER: Duration = Duration::from_millis(300);
+
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
     /// The MCAP recording.
@@ -211,6 +214,10 @@ fn publish_all(a: &ReplayArgs, rec: &Session) -> Result<()> {
         }
     }
     bar.finish_and_clear();
+    // A subscriber loses what it has not read yet once the publisher is gone
+    // (iceoryx2 drops the connection), so keep the publishers a moment longer:
+    // after `--max`, a slow subscriber would otherwise miss the whole tail.
+    let _ = bus.wait(&[], LINGER);
     let topics = selected.iter().filter(|s| **s).count();
     println!(
         "replayed {sent} messages on {topics} topics from {} ({passes} pass{})",
