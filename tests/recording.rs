@@ -211,18 +211,20 @@ fn replay_drives_the_simulated_hands() {
     daemon_env(&mut replay, &prefix, &d.run_dir);
     let mut child = replay.spawn().expect("teleopd replay");
     let mut got: Vec<HandCommand> = Vec::new();
-    let mut during: Vec<HandState> = Vec::new();
+    // States received after the first command, with when they arrived.
+    let mut states_seen: Vec<(u64, HandState)> = Vec::new();
+    let mut last_command_at = 0;
     let deadline = Instant::now() + Duration::from_secs(30);
     let mut finished_at = None;
-    // Keep reading for 150 ms after the replay ends (the last commands and
-    // the hand settling), less than the 100 ms + margin watchdog hold.
+    // Keep reading a little after the replay ends (the last commands).
     while finished_at.is_none_or(|t: Instant| t.elapsed() < Duration::from_millis(80)) {
         while let Some(c) = commands.try_recv().expect("recv") {
             got.push(c);
+            last_command_at = teleopd_bus::monotonic_ns();
         }
         while let Some(s) = states.try_recv().expect("recv") {
             if !got.is_empty() {
-                during.push(s);
+                states_seen.push((teleopd_bus::monotonic_ns(), s));
             }
         }
         if finished_at.is_none() && child.try_wait().expect("wait").is_some() {
@@ -231,6 +233,13 @@ fn replay_drives_the_simulated_hands() {
         assert!(Instant::now() < deadline, "replay did not finish");
         std::thread::sleep(Duration::from_micros(500));
     }
+    // While commands flowed: up to 50 ms after the last one (the watchdog
+    // holds after 100 ms without commands; the replay lingers 300 ms).
+    let during: Vec<HandState> = states_seen
+        .iter()
+        .filter(|(t, _)| *t <= last_command_at + 50_000_000)
+        .map(|(_, s)| *s)
+        .collect();
     let out = child.wait_with_output().expect("replay output");
     assert!(out.status.success(), "{}", output_text(&out));
 
