@@ -400,6 +400,7 @@ pub trait Message: Fields + Copy + std::fmt::Debug + teleopd_bus::ZeroCopySend +
     /// An all-zero value (padding included).
     fn zeroed() -> Self;
     fn header(&self) -> &Header;
+    fn header_mut(&mut self) -> &mut Header;
 }
 
 const ZERO_HEADER: Header = Header {
@@ -424,6 +425,9 @@ macro_rules! message {
             }
             fn header(&self) -> &Header {
                 &self.header
+            }
+            fn header_mut(&mut self) -> &mut Header {
+                &mut self.header
             }
         }
     };

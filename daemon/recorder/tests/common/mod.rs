@@ -143,48 +143,8 @@ pub fn message<T: Message>(rng: &mut Rng, source: u32, sequence: u64, t_ns: u64)
     m
 }
 
-struct SetHeader(Header);
-impl Visitor for SetHeader {
-    fn scalar<S: Scalar>(&mut self, _: &'static str, _: &mut S, _: &'static str) {}
-    fn array<S: Scalar>(
-        &mut self,
-        _: &'static str,
-        _: &mut [S],
-        _: Option<usize>,
-        _: &'static str,
-    ) {
-    }
-    fn vec3s(&mut self, _: &'static str, _: &mut [[f64; 3]], _: &'static str) {}
-    fn name(&mut self, _: &'static str, _: &mut Name, _: &'static str) {}
-    fn object<F: Fields>(&mut self, name: &'static str, v: &mut F, _: &'static str) {
-        if name == "header" {
-            let mut h = self.0;
-            let mut b = Bits(Vec::new());
-            h.visit(&mut b);
-            v.visit(&mut Assign(b.0.into_iter()));
-        }
-    }
-}
-struct Assign<I: Iterator<Item = u64>>(I);
-impl<I: Iterator<Item = u64>> Visitor for Assign<I> {
-    fn scalar<S: Scalar>(&mut self, _: &'static str, v: &mut S, _: &'static str) {
-        *v = S::from_bits(self.0.next().unwrap());
-    }
-    fn array<S: Scalar>(
-        &mut self,
-        _: &'static str,
-        _: &mut [S],
-        _: Option<usize>,
-        _: &'static str,
-    ) {
-    }
-    fn vec3s(&mut self, _: &'static str, _: &mut [[f64; 3]], _: &'static str) {}
-    fn name(&mut self, _: &'static str, _: &mut Name, _: &'static str) {}
-    fn object<F: Fields>(&mut self, _: &'static str, _: &mut F, _: &'static str) {}
-}
-
 pub fn set_header<T: Message>(m: &mut T, h: Header) {
-    m.visit(&mut SetHeader(h));
+    *m.header_mut() = h;
 }
 
 /// A minimal JSON Schema check (type, required, additionalProperties,
