@@ -9,11 +9,13 @@
 //! landmark message the live retarget stage saw (the synthetic demo source
 //! starts publishing while the recorder may still be subscribing).
 
+mod harness;
+
 use std::fs;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use glam::{DQuat, DVec3};
@@ -23,15 +25,11 @@ use teleopd_ipc_schemas::{HandLandmarks, service};
 use teleopd_landmarks::Side;
 use teleopd_landmarks::synthetic::{Gesture, HandSkeleton, to_openxr26};
 use teleopd_tests::teleopd_bin;
+
+use harness::{daemon_env, output_text, serial};
 use teleopd_tracker_protocol::{
     HandSample, JOINT_COUNT, Pose, SourceId, TrackerPacket, encode_binary, encode_json,
 };
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 fn prefix() -> &'static str {
     static P: OnceLock<String> = OnceLock::new();
@@ -42,16 +40,6 @@ struct Session {
     dir: tempfile::TempDir,
     file: PathBuf,
     config: String,
-}
-
-fn env(cmd: &mut Command, run_dir: &Path) {
-    cmd.env(PREFIX_ENV, prefix())
-        .env("TELEOPD_RUNTIME_DIR", run_dir)
-        .env_remove("TELEOPD_HAND_SPECS")
-        .env_remove("NOTIFY_SOCKET")
-        .env_remove("WATCHDOG_USEC")
-        .env_remove("RUST_BACKTRACE")
-        .env_remove("RUST_LIB_BACKTRACE");
 }
 
 fn xr_hand(g: Gesture) -> HandSample {
@@ -113,7 +101,7 @@ dir = "sessions"
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(fs::File::create(dir.path().join("stderr.log")).expect("log"));
-        env(&mut cmd, &run_dir);
+        daemon_env(&mut cmd, prefix(), &run_dir);
         let mut child = cmd.spawn().expect("teleopd run");
         // Let every stage (the recorder in particular) come up first.
         std::thread::sleep(Duration::from_millis(1500));
@@ -167,16 +155,8 @@ fn replay(args: &[&str], file: &Path) -> Output {
     let s = session();
     let mut cmd = Command::new(teleopd_bin());
     cmd.arg("replay").arg(file).args(args);
-    env(&mut cmd, &s.dir.path().join("run"));
+    daemon_env(&mut cmd, prefix(), &s.dir.path().join("run"));
     cmd.output().expect("teleopd replay")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 fn landmark_count(file: &Path) -> u64 {
@@ -185,7 +165,7 @@ fn landmark_count(file: &Path) -> u64 {
         .arg(file)
         .output()
         .expect("inspect");
-    assert!(o.status.success(), "{}", text(&o));
+    assert!(o.status.success(), "{}", output_text(&o));
     let v: Value = serde_json::from_slice(&o.stdout).expect("json");
     v["channels"]
         .as_array()
@@ -201,7 +181,7 @@ fn rerun_retarget_is_bit_identical() {
     let _g = serial();
     let s = session();
     let o = replay(&["--rerun", "retarget"], &s.file);
-    let out = text(&o);
+    let out = output_text(&o);
     assert!(o.status.success(), "{out}");
     assert!(out.contains("bit-identical"), "{out}");
     assert!(!out.contains("first difference"), "{out}");
@@ -248,7 +228,7 @@ fn rerun_with_a_changed_config_reports_the_first_difference() {
         &["--rerun", "retarget", "--config", cfg.to_str().unwrap()],
         &s.file,
     );
-    let out = text(&o);
+    let out = output_text(&o);
     assert!(!o.status.success(), "{out}");
     let line = out
         .lines()
@@ -266,7 +246,7 @@ fn rerun_with_a_changed_config_reports_the_first_difference() {
 fn replayed_landmarks_arrive_on_the_bus() {
     let _g = serial();
     let s = session();
-    // SAFETY: every test in this file holds SERIAL; no other thread of this
+    // SAFETY: every test in this file holds `serial()`; no other thread of this
     // process reads or writes the environment meanwhile.
     unsafe { std::env::set_var(PREFIX_ENV, prefix()) };
     let bus = Bus::new("replay-test").expect("node");
@@ -286,7 +266,7 @@ fn replayed_landmarks_arrive_on_the_bus() {
         let mut cmd = Command::new(teleopd_bin());
         cmd.arg("replay").arg(&s.file).args(&args);
         cmd.stdout(Stdio::piped()).stderr(Stdio::piped());
-        env(&mut cmd, &s.dir.path().join("run"));
+        daemon_env(&mut cmd, prefix(), &s.dir.path().join("run"));
         let mut child = cmd.spawn().expect("replay");
         let mut got: Vec<HandLandmarks> = Vec::new();
         let deadline = Instant::now() + Duration::from_secs(20);
@@ -303,7 +283,7 @@ fn replayed_landmarks_arrive_on_the_bus() {
         while let Some(m) = inlet.try_recv().expect("recv") {
             got.push(m);
         }
-        let out = text(&child.wait_with_output().expect("output"));
+        let out = output_text(&child.wait_with_output().expect("output"));
         assert!(status.success(), "{args:?}: {out}");
         assert!(out.contains("replayed "), "{out}");
         assert!(!got.is_empty(), "{args:?}: nothing arrived");
@@ -340,7 +320,7 @@ fn truncated_and_garbage_files_fail_clearly() {
     let truncated = s.dir.path().join("truncated.mcap");
     fs::write(&truncated, &bytes[..bytes.len() / 2]).expect("write");
     let o = replay(&["--max"], &truncated);
-    let out = text(&o);
+    let out = output_text(&o);
     assert!(!o.status.success(), "{out}");
     assert!(out.contains("truncated at byte"), "{out}");
     assert!(out.contains("teleopd recover"), "{out}");
@@ -349,14 +329,14 @@ fn truncated_and_garbage_files_fail_clearly() {
     fs::write(&garbage, b"this is not an mcap file at all\n").expect("write");
     for args in [&["--max"][..], &["--rerun", "retarget"][..]] {
         let o = replay(args, &garbage);
-        let out = text(&o);
+        let out = output_text(&o);
         assert!(!o.status.success(), "{out}");
         assert!(out.contains("not an MCAP file"), "{out}");
         assert!(!out.contains("panicked"), "{out}");
     }
 
     let o = replay(&["--max", "--topics", "teleop/nowhere"], &s.file);
-    let out = text(&o);
+    let out = output_text(&o);
     assert!(!o.status.success(), "{out}");
     assert!(out.contains("no teleopd channel `teleop/nowhere`"), "{out}");
 }
