@@ -112,7 +112,7 @@ fn scan(buf: &[u8]) -> Option<Scan<'_>> {
     }
 }
 
-fn read(path: &Path) -> Result<Vec<u8>, InspectError> {
+pub(crate) fn read(path: &Path) -> Result<Vec<u8>, InspectError> {
     std::fs::read(path).map_err(|source| InspectError::Io {
         path: path.to_path_buf(),
         source,
@@ -324,9 +324,13 @@ pub struct Inspection {
 /// Read a finished recording. Truncated or damaged files are an error that
 /// says where, and to run `teleopd recover`.
 pub fn inspect(path: &Path) -> Result<Inspection, InspectError> {
-    let buf = read(path)?;
+    inspect_bytes(path, &read(path)?)
+}
+
+/// [`inspect`] of a file already read into `buf`.
+pub(crate) fn inspect_bytes(path: &Path, buf: &[u8]) -> Result<Inspection, InspectError> {
     let p = || path.to_path_buf();
-    let scan = scan(&buf).ok_or_else(|| InspectError::NotMcap { path: p() })?;
+    let scan = scan(buf).ok_or_else(|| InspectError::NotMcap { path: p() })?;
     if !scan.complete {
         let (at, message) = scan.stopped.unwrap_or((scan.good_end, String::new()));
         let truncated =

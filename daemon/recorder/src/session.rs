@@ -14,7 +14,7 @@ use teleopd_ipc_schemas::{
 
 use crate::MessageKind;
 use crate::codec::{DecodeError, decode};
-use crate::inspect::{InspectError, inspect};
+use crate::inspect::{InspectError, inspect_bytes, read};
 
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
@@ -105,12 +105,10 @@ impl Session {
 /// Read and decode a finished recording. A truncated or damaged file is an
 /// error that says where (and to run `teleopd recover`).
 pub fn read_session(path: &Path) -> Result<Session, SessionError> {
-    // `inspect` validates the whole file and words truncation / damage errors.
-    let info = inspect(path)?;
-    let buf = std::fs::read(path).map_err(|source| InspectError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    // Read once; `inspect` validates the whole file and words truncation /
+    // damage errors.
+    let buf = read(path)?;
+    let info = inspect_bytes(path, &buf)?;
     let damaged = |e: mcap::McapError| SessionError::Damaged {
         path: path.to_path_buf(),
         message: e.to_string(),
