@@ -1,6 +1,8 @@
 //! The recorder stage loop the binary runs.
 
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::SyncSender;
 use std::time::{Duration, Instant};
 
 use teleopd_bus::{Bus, BusError, Inlet, StreamInfo, Wake, Wakeable};
@@ -105,14 +107,7 @@ impl<'a> Discovery<'a> {
     }
 
     /// Streams to add now: listed, of a known kind, not recorded yet, accepted.
-    fn find(&mut self, recorded: &[ServiceSpec]) -> Vec<ServiceSpec> {
-        let streams = match teleopd_bus::list_streams() {
-            Ok(s) => s,
-            Err(e) => {
-                tracing::warn!("recorder: {e}");
-                return Vec::new();
-            }
-        };
+    fn find(&mut self, streams: &[StreamInfo], recorded: &[ServiceSpec]) -> Vec<ServiceSpec> {
         streams
             .iter()
             .filter(|i| !recorded.iter().any(|r| r.service == i.service))
@@ -122,6 +117,35 @@ impl<'a> Discovery<'a> {
                 (self.accept)(i, kind)
             })
             .collect()
+    }
+}
+
+/// Lists the bus every `interval` on its own thread (listing reads every
+/// service's static config file: work kept off the recording loop) until
+/// `stop`; each listing goes to `tx`, newest only.
+fn list_streams_every(interval: Duration, stop: &AtomicBool, tx: &SyncSender<Vec<StreamInfo>>) {
+    let step = Duration::from_millis(20).min(interval);
+    let mut last = Instant::now();
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(step);
+        if last.elapsed() < interval {
+            continue;
+        }
+        last = Instant::now();
+        match teleopd_bus::list_streams() {
+            // Full: the loop has not taken the previous listing yet; skip.
+            Ok(streams) => _ = tx.try_send(streams),
+            Err(e) => tracing::warn!("recorder: {e}"),
+        }
+    }
+}
+
+/// Sets the flag when dropped (every way out of the recording loop).
+struct StopOnDrop<'a>(&'a AtomicBool);
+
+impl Drop for StopOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Relaxed);
     }
 }
 
@@ -161,60 +185,68 @@ pub fn run_recorder(
         services.len(),
         rec.files()[0].display()
     );
-    let mut last_tick = Instant::now();
-    let mut last_discovery = Instant::now();
-    'session: loop {
-        let wakeables: Vec<&dyn Wakeable> = inlets.iter().map(AnyInlet::wakeable).collect();
-        let found = loop {
-            let wake = bus.wait(&wakeables, wait)?;
-            let step = (|| -> Result<(), RunError> {
-                for (idx, inlet) in inlets.iter().enumerate() {
-                    inlet.drain(idx, &mut rec)?;
+    let stop = AtomicBool::new(false);
+    let (tx, listings) = std::sync::mpsc::sync_channel(1);
+    std::thread::scope(|scope| {
+        let _stop = StopOnDrop(&stop);
+        if let Some(d) = &discovery {
+            let (interval, stop, tx) = (d.interval, &stop, tx);
+            scope.spawn(move || list_streams_every(interval, stop, &tx));
+        }
+        let mut last_tick = Instant::now();
+        'session: loop {
+            let wakeables: Vec<&dyn Wakeable> = inlets.iter().map(AnyInlet::wakeable).collect();
+            let found = loop {
+                let wake = bus.wait(&wakeables, wait)?;
+                let step = (|| -> Result<(), RunError> {
+                    for (idx, inlet) in inlets.iter().enumerate() {
+                        inlet.drain(idx, &mut rec)?;
+                    }
+                    rec.tick()?;
+                    Ok(())
+                })();
+                if let Err(e) = step {
+                    tracing::error!("recorder stopped: {e}");
+                    return Err(e);
                 }
-                rec.tick()?;
-                Ok(())
-            })();
-            if let Err(e) = step {
-                tracing::error!("recorder stopped: {e}");
-                return Err(e);
-            }
-            if wake == Wake::Terminate {
-                break 'session;
-            }
-            if last_tick.elapsed() >= wait {
-                last_tick = Instant::now();
-                if !tick(&rec) {
+                if wake == Wake::Terminate {
                     break 'session;
                 }
-            }
-            if let Some(d) = discovery.as_mut()
-                && last_discovery.elapsed() >= d.interval
-            {
-                last_discovery = Instant::now();
-                let found = d.find(rec.services());
-                if !found.is_empty() {
-                    break found;
-                }
-            }
-        };
-        drop(wakeables);
-        for spec in found {
-            let inlet = match AnyInlet::open(bus, &spec) {
-                Ok(i) => i,
-                Err(e) => {
-                    tracing::warn!("recorder: cannot subscribe to {}: {e}", spec.service);
-                    if let Some(d) = discovery.as_mut() {
-                        d.unusable.push(spec.service);
+                if last_tick.elapsed() >= wait {
+                    last_tick = Instant::now();
+                    if !tick(&rec) {
+                        break 'session;
                     }
-                    continue;
+                }
+                if let Some(d) = discovery.as_mut()
+                    && let Ok(streams) = listings.try_recv()
+                {
+                    let found = d.find(&streams, rec.services());
+                    if !found.is_empty() {
+                        break found;
+                    }
                 }
             };
-            tracing::info!("recording {} (appeared while running)", spec.service);
-            let idx = rec.add_service(spec)?;
-            debug_assert_eq!(idx, inlets.len());
-            inlets.push(inlet);
+            drop(wakeables);
+            for spec in found {
+                let inlet = match AnyInlet::open(bus, &spec) {
+                    Ok(i) => i,
+                    Err(e) => {
+                        tracing::warn!("recorder: cannot subscribe to {}: {e}", spec.service);
+                        if let Some(d) = discovery.as_mut() {
+                            d.unusable.push(spec.service);
+                        }
+                        continue;
+                    }
+                };
+                tracing::info!("recording {} (appeared while running)", spec.service);
+                let idx = rec.add_service(spec)?;
+                debug_assert_eq!(idx, inlets.len());
+                inlets.push(inlet);
+            }
         }
-    }
+        Ok::<(), RunError>(())
+    })?;
     let summary = rec
         .finish()
         .inspect_err(|e| tracing::error!("recorder: {e}"))?;
