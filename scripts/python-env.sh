@@ -12,3 +12,4 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   echo "$want" > "$stamp"
 fi
 clients/python/compat-env.sh   # venvs of Python 3.9 and 3.10 for the client's tests (clients/python/tests/test_compat.py)
+scripts/hand-models.sh   # models/mediapipe/: MediaPipe hand models as ONNX for daemon/hand-landmarker
