@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 
 use teleopd_input_file::{InputFileError, limit, read_bytes_into};
 
+pub mod v4l2;
 pub mod video;
 
 /// Widest and tallest image accepted (pixels): 8K is beyond any camera a

@@ -9,8 +9,10 @@
 //! `$TELEOPD_FFMPEG` / `$TELEOPD_FFPROBE`.
 
 use std::io::Read;
+use std::os::fd::AsFd;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, Stdio};
+use std::time::{Duration, Instant};
 
 use crate::{ImageSize, MAX_SIDE};
 
@@ -53,6 +55,14 @@ pub enum VideoError {
         path: PathBuf,
         got: usize,
         want: usize,
+    },
+    #[error(
+        "{path}: the decoder produced nothing for {waited_ms} ms (stalled after {frames} frames)"
+    )]
+    Stalled {
+        path: PathBuf,
+        waited_ms: u64,
+        frames: u64,
     },
     #[error("{path}: reading the decoder's output: {source}")]
     Read {
@@ -158,6 +168,7 @@ pub struct VideoReader {
     child: Child,
     stdout: ChildStdout,
     frames: u64,
+    stall_after: Option<Duration>,
 }
 
 impl VideoReader {
@@ -187,11 +198,53 @@ impl VideoReader {
             child,
             stdout,
             frames: 0,
+            stall_after: None,
         })
     }
 
     pub fn info(&self) -> VideoInfo {
         self.info
+    }
+
+    /// A frame that takes longer than `after` to arrive from the decoder is
+    /// [`VideoError::Stalled`] (a decoder that hangs on a crafted file or a
+    /// stopped child); `None` waits for ever.
+    pub fn set_stall_timeout(&mut self, after: Option<Duration>) {
+        self.stall_after = after;
+    }
+
+    /// Wait until the pipe has bytes (or its end), at most until `deadline`.
+    fn wait_readable(&self, deadline: Instant) -> Result<(), VideoError> {
+        use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Err(VideoError::Stalled {
+                    path: self.path.clone(),
+                    waited_ms: self.stall_after.unwrap_or_default().as_millis() as u64,
+                    frames: self.frames,
+                });
+            }
+            let ms = PollTimeout::try_from(left.as_millis().clamp(1, 60_000) as u32)
+                .unwrap_or(PollTimeout::MAX);
+            let mut fds = [PollFd::new(self.stdout.as_fd(), PollFlags::POLLIN)];
+            match poll(&mut fds, ms) {
+                Ok(0) | Err(nix::errno::Errno::EINTR) => {}
+                // Readable, or hung up / failed: the read says which.
+                Ok(_) => return Ok(()),
+                Err(e) => {
+                    return Err(VideoError::Read {
+                        path: self.path.clone(),
+                        source: e.into(),
+                    });
+                }
+            }
+        }
+    }
+
+    /// The decoder child's process id.
+    pub fn decoder_pid(&self) -> u32 {
+        self.child.id()
     }
 
     /// Frames read so far in this pass.
@@ -206,7 +259,11 @@ impl VideoReader {
         let want = self.info.size.rgb8_len();
         assert_eq!(out.len(), want, "a frame buffer of the video's frame size");
         let mut got = 0;
+        let deadline = self.stall_after.map(|d| Instant::now() + d);
         while got < want {
+            if let Some(deadline) = deadline {
+                self.wait_readable(deadline)?;
+            }
             match self.stdout.read(&mut out[got..]) {
                 Ok(0) => break,
                 Ok(n) => got += n,

@@ -98,3 +98,62 @@ fn broken_videos_are_named_errors_or_end_early() {
         assert!(VideoReader::open(p, info).is_err());
     }
 }
+
+/// A decoder that stops producing frames (here: SIGSTOPped, as a hung
+/// FFmpeg would look) is a `Stalled` error after the stall timeout, not a
+/// read that waits for ever.
+#[test]
+fn a_stopped_decoder_is_a_stall_not_a_hang() {
+    use nix::sys::signal::{Signal, kill};
+    use nix::unistd::Pid;
+    use std::time::Duration;
+
+    let d = tempfile::tempdir().unwrap();
+    // 640×480 frames (900 KiB): more than a pipe holds, so a stopped
+    // decoder cannot have the next frame waiting in the pipe.
+    let path = d.path().join("big.mkv");
+    let st = Command::new("ffmpeg")
+        .args([
+            "-v",
+            "error",
+            "-f",
+            "lavfi",
+            "-i",
+            "testsrc2=size=640x480:rate=30",
+        ])
+        .args(["-frames:v", "30", "-c:v", "ffv1", "-y"])
+        .arg(&path)
+        .status()
+        .expect("ffmpeg");
+    assert!(st.success());
+    let info = probe(&path).unwrap();
+    let mut r = VideoReader::open(&path, info).unwrap();
+    let mut frame = vec![0u8; info.size.rgb8_len()];
+    // FFmpeg's start-up (a busy machine) is not a stall: no deadline yet.
+    assert!(r.next_frame(&mut frame).unwrap(), "the first frame comes");
+    r.set_stall_timeout(Some(Duration::from_millis(300)));
+    kill(Pid::from_raw(r.decoder_pid() as i32), Signal::SIGSTOP).unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    // At most the frame the pipe held part of can still complete.
+    let mut stalled = None;
+    for _ in 0..3 {
+        match r.next_frame(&mut frame) {
+            Ok(true) => {}
+            Ok(false) => panic!("the video does not end while its decoder is stopped"),
+            Err(e) => {
+                stalled = Some(e);
+                break;
+            }
+        }
+    }
+    let e = stalled.expect("a stall error");
+    assert!(
+        matches!(
+            e,
+            teleopd_camera::video::VideoError::Stalled { waited_ms: 300, .. }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("produced nothing for 300 ms"), "{e}");
+    // Dropping the reader kills the stopped decoder.
+}
