@@ -26,7 +26,7 @@ record=()
 die() { echo "hand-models: $*" >&2; exit 1; }
 sha_of() { sha256sum "$1" | cut -d' ' -f1; }
 # Anything that could change the outputs: this script, the converter, its pins, the sums.
-inputs=$(cat "$0" scripts/convert_mediapipe_hand.py "$reqs" "$sums" | sha256sum | cut -d' ' -f1)
+inputs=$(cat scripts/hand-models.sh scripts/convert_mediapipe_hand.py "$reqs" "$sums" | sha256sum | cut -d' ' -f1)
 up_to_date() {
   [ -f "$stamp" ] && [ "$(head -n 1 "$stamp")" = "inputs $inputs" ] &&
     tail -n +2 "$stamp" | sha256sum --status --check - 2>/dev/null
@@ -75,7 +75,7 @@ fi
   --out "$out" "${record[@]}" || die "conversion failed (see above); $out/ left as it was"
 
 # Inputs changed by --record (the sums file): take them again for the stamp.
-inputs=$(cat "$0" scripts/convert_mediapipe_hand.py "$reqs" "$sums" | sha256sum | cut -d' ' -f1)
+inputs=$(cat scripts/hand-models.sh scripts/convert_mediapipe_hand.py "$reqs" "$sums" | sha256sum | cut -d' ' -f1)
 {
   echo "inputs $inputs"
   sha256sum "$out"/{palm_detection_lite,palm_detection_full,hand_landmark_lite,hand_landmark_full}.onnx \
