@@ -22,10 +22,12 @@ pub mod percentile;
 
 mod fields;
 mod frame;
+mod image_landmarks;
 mod registry;
 
 pub use fields::{Fields, Scalar, ScalarType, Visitor, joint_count};
 pub use frame::{FrameHeader, FrameProblem, PixelFormat, pixel_format};
+pub use image_landmarks::HandImageLandmarks;
 pub use registry::{Message, MessageVisitor, visit_messages};
 
 /// Bumped on any change to any message layout.
@@ -570,6 +572,10 @@ pub mod service {
     /// `teleop/camera/<name>/frames` — [`super::FrameHeader`] + pixels (a `[u8]` slice).
     pub fn camera_frames(camera: &str) -> String {
         format!("teleop/camera/{camera}/frames")
+    }
+    /// `teleop/camera/<name>/hands` — [`super::HandImageLandmarks`].
+    pub fn camera_hands(camera: &str) -> String {
+        format!("teleop/camera/{camera}/hands")
     }
 }
 

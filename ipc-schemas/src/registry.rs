@@ -58,6 +58,7 @@ macro_rules! for_each_message {
             HandCommand,
             HandState,
             StageStatus,
+            HandImageLandmarks,
         }
     };
 }

@@ -206,6 +206,29 @@ class StageStatus(_Message):
     ]
 
 
+class HandImageLandmarks(_Message):
+    """One hand in one camera frame: pixel landmarks and the crop (teleop/camera/<name>/hands)."""
+
+    _type_name = "teleopd.HandImageLandmarks"
+    _fields_ = [
+        ("header", Header),
+        ("camera", Name),
+        ("frame_index", c_u64),
+        ("frame_sequence", c_u64),
+        ("width", c_u32),
+        ("height", c_u32),
+        ("side", c_u8),
+        ("valid", c_u8),
+        ("detected", c_u8),
+        ("hand_index", c_u8),
+        ("hand_count", c_u32),
+        ("presence", c_f32),
+        ("handedness", c_f32),
+        ("points", (c_f64 * 3) * LANDMARKS),
+        ("crop", c_f64 * 5),
+    ]
+
+
 #: Every mirrored type, by its Rust name.
 ALL = {
     cls.__name__: cls
@@ -220,6 +243,7 @@ ALL = {
         HandState,
         LatencySummary,
         StageStatus,
+        HandImageLandmarks,
     )
 }
 

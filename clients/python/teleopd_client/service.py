@@ -40,3 +40,8 @@ def stage_status(stage: str) -> str:
 def camera_frames(camera: str) -> str:
     """Reserved for camera frames: `teleop/camera/<name>/frames`."""
     return f"teleop/camera/{camera}/frames"
+
+
+def camera_hands(camera: str) -> str:
+    """`teleop/camera/<name>/hands` — HandImageLandmarks."""
+    return f"teleop/camera/{camera}/hands"

@@ -69,6 +69,7 @@ def test_service_names(rust):
     assert service.state("right", "shadow") == s["state"]
     assert service.stage_status("hand-shadow_right") == s["stage_status"]
     assert service.camera_frames("front") == s["camera_frames"]
+    assert service.camera_hands("front") == s["camera_hands"]
 
 
 def test_joint_names(rust):

@@ -37,6 +37,7 @@ fn iceoryx2_type_name(layout_name: &str) -> &'static str {
         "HandState" => type_name::<HandState>(),
         "LatencySummary" => type_name::<LatencySummary>(),
         "StageStatus" => type_name::<StageStatus>(),
+        "HandImageLandmarks" => type_name::<schemas::HandImageLandmarks>(),
         "Name" => type_name::<Name>(),
         other => panic!("schema_layouts: add {other} to the type-name table"),
     }
@@ -97,6 +98,7 @@ fn main() {
             "state": service::state("right", "shadow"),
             "stage_status": service::stage_status("hand-shadow_right"),
             "camera_frames": service::camera_frames("front"),
+            "camera_hands": service::camera_hands("front"),
         },
     });
     println!("{}", serde_json::to_string_pretty(&out).expect("JSON"));

@@ -11,11 +11,13 @@
 
 pub mod hand;
 pub mod ingest;
+pub mod landmarks;
 pub mod metrics;
 pub mod retarget;
 
 pub use hand::HandCore;
 pub use ingest::{IngestCore, IngestOutput, Numbering, UdpCore, UdpSettings};
+pub use landmarks::{CameraHands, CameraHandsOutput};
 pub use metrics::StageMetrics;
 pub use retarget::{HandKey, RetargetCore, RetargetDrive, RetargetHand};
 

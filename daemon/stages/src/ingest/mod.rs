@@ -96,6 +96,52 @@ pub enum Numbering {
     Own,
 }
 
+/// The `teleop/<side>/landmarks` message of a canonicalised hand.
+pub fn landmarks_message(
+    hand: &CanonicalHand,
+    side: Side,
+    format: LandmarkFormat,
+    header: Header,
+    status: u32,
+    confidence: f32,
+) -> HandLandmarks {
+    let (rot, pos) = hand.wrist_in_input;
+    let mut points = [[0.0; 3]; 21];
+    for (o, p) in points.iter_mut().zip(hand.points.iter()) {
+        *o = p.to_array();
+    }
+    HandLandmarks {
+        header,
+        side: side.to_byte(),
+        format: format_byte(format),
+        valid: 1,
+        _pad: 0,
+        tracker_status: status,
+        confidence,
+        _pad2: 0,
+        points,
+        wrist_position: pos.to_array(),
+        wrist_orientation: rot.to_array(),
+    }
+}
+
+/// The "hand lost" message (`valid = 0`) of side `side`.
+pub fn lost_message(side: Side, header: Header) -> HandLandmarks {
+    HandLandmarks {
+        header,
+        side: side.to_byte(),
+        format: landmark_format::SYNTHETIC,
+        valid: 0,
+        _pad: 0,
+        tracker_status: tracker_status::HELD,
+        confidence: 0.0,
+        _pad2: 0,
+        points: [[0.0; 3]; 21],
+        wrist_position: [0.0; 3],
+        wrist_orientation: [0.0, 0.0, 0.0, 1.0],
+    }
+}
+
 fn format_byte(f: LandmarkFormat) -> u8 {
     match f {
         LandmarkFormat::MediapipeWorld => landmark_format::MEDIAPIPE_WORLD,
@@ -201,26 +247,16 @@ impl IngestCore {
                 return None;
             }
         };
-        let (rot, pos) = hand.wrist_in_input;
-        let mut points = [[0.0; 3]; 21];
-        for (o, p) in points.iter_mut().zip(hand.points.iter()) {
-            *o = p.to_array();
-        }
         let sequence = self.landmarks_sequence(frame.side, sequence);
         let now_ns = clock();
-        let msg = HandLandmarks {
-            header: Header::new(self.source, sequence, capture_ns, now_ns),
-            side: frame.side.to_byte(),
-            format: format_byte(frame.format),
-            valid: 1,
-            _pad: 0,
-            tracker_status: status,
+        let msg = landmarks_message(
+            &hand,
+            frame.side,
+            frame.format,
+            Header::new(self.source, sequence, capture_ns, now_ns),
+            status,
             confidence,
-            _pad2: 0,
-            points,
-            wrist_position: pos.to_array(),
-            wrist_orientation: rot.to_array(),
-        };
+        );
         if emit(IngestOutput::Landmarks(&msg)) {
             metrics.published += 1;
             metrics.latency(now_ns.saturating_sub(capture_ns));
@@ -245,19 +281,7 @@ impl IngestCore {
         metrics.counters[counter::DROPPED_FRAMES] += 1;
         let now_ns = clock();
         let sequence = self.landmarks_sequence(s, sequence);
-        let msg = HandLandmarks {
-            header: Header::new(self.source, sequence, capture_ns, now_ns),
-            side: s.to_byte(),
-            format: landmark_format::SYNTHETIC,
-            valid: 0,
-            _pad: 0,
-            tracker_status: tracker_status::HELD,
-            confidence: 0.0,
-            _pad2: 0,
-            points: [[0.0; 3]; 21],
-            wrist_position: [0.0; 3],
-            wrist_orientation: [0.0, 0.0, 0.0, 1.0],
-        };
+        let msg = lost_message(s, Header::new(self.source, sequence, capture_ns, now_ns));
         if !emit(IngestOutput::Landmarks(&msg)) {
             metrics.dropped += 1;
         }
