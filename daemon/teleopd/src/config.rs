@@ -35,6 +35,126 @@ pub struct Config {
     pub recorder: RecorderSection,
     #[serde(default, rename = "camera")]
     pub cameras: Vec<Spanned<CameraConfig>>,
+    #[serde(default, rename = "landmarks")]
+    pub landmarks: Vec<Spanned<LandmarksConfig>>,
+}
+
+/// `[[landmarks]]`: MediaPipe's hand models on one camera's frames, a stage
+/// of its own (`landmarks-<camera>`) publishing `teleop/<side>/landmarks`
+/// and `teleop/camera/<camera>/hands` (docs/LANDMARKS.md).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LandmarksConfig {
+    /// The `[[camera]]` whose frames it reads.
+    pub camera: String,
+    /// `full` (MediaPipe's model_complexity 1) or `lite` (0).
+    #[serde(default)]
+    pub model: LandmarkModel,
+    /// 1 or 2. With 2 and one hand in view the palm detector runs on every
+    /// frame (it looks for the second hand), about 3× the time of tracking.
+    #[serde(default = "one")]
+    pub max_hands: usize,
+    /// The frames are mirror images (a selfie view): MediaPipe's handedness
+    /// and the points' chirality are read accordingly.
+    #[serde(default)]
+    pub mirrored: bool,
+    /// Carry each hand's crop to the next frame (MediaPipe's tracking); off
+    /// runs the palm detector on every frame.
+    #[serde(default = "yes")]
+    pub tracking: bool,
+    /// Palm detector score to accept a palm (MediaPipe's min_detection_confidence).
+    #[serde(default = "half")]
+    pub min_detection: f32,
+    /// Hand presence to keep a hand (MediaPipe's min_tracking_confidence).
+    #[serde(default = "half")]
+    pub min_presence: f32,
+    /// The directory `scripts/hand-models.sh` writes the ONNX models to.
+    #[serde(default = "models_default")]
+    pub models: PathBuf,
+    /// `libonnxruntime.so` (default: TELEOPD_ONNXRUNTIME, ORT_DYLIB_PATH,
+    /// or the `.venv` of the checkout).
+    pub onnxruntime: Option<PathBuf>,
+    /// ONNX Runtime intra-op threads (1: measured fastest on a shared 2-core box).
+    #[serde(default = "one")]
+    pub threads: usize,
+    /// Let ONNX Runtime's threads spin between runs (off: spinning steals
+    /// the core other stages need).
+    #[serde(default)]
+    pub spinning: bool,
+    /// `auto` (CUDA when this ONNX Runtime has it, else CPU), `cpu` or `cuda`.
+    #[serde(default)]
+    pub execution: LandmarkExecution,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LandmarkModel {
+    #[default]
+    Full,
+    Lite,
+}
+
+impl LandmarkModel {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            LandmarkModel::Full => "full",
+            LandmarkModel::Lite => "lite",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LandmarkExecution {
+    #[default]
+    Auto,
+    Cpu,
+    Cuda,
+}
+
+impl LandmarksConfig {
+    /// The palm detector's and the landmark model's files.
+    pub fn model_paths(&self) -> (PathBuf, PathBuf) {
+        let m = self.model.as_str();
+        (
+            self.models.join(format!("palm_detection_{m}.onnx")),
+            self.models.join(format!("hand_landmark_{m}.onnx")),
+        )
+    }
+
+    pub fn pipeline_settings(&self) -> teleopd_hand_landmarker::Settings {
+        teleopd_hand_landmarker::Settings {
+            max_hands: self.max_hands,
+            min_detection: self.min_detection,
+            min_presence: self.min_presence,
+            tracking: self.tracking,
+        }
+    }
+
+    pub fn runtime_settings(&self) -> teleopd_hand_landmarker::RuntimeSettings {
+        use teleopd_hand_landmarker::Execution;
+        teleopd_hand_landmarker::RuntimeSettings {
+            intra_threads: self.threads,
+            spinning: self.spinning,
+            execution: match self.execution {
+                LandmarkExecution::Auto => Execution::Auto,
+                LandmarkExecution::Cpu => Execution::Cpu,
+                LandmarkExecution::Cuda => Execution::Cuda,
+            },
+        }
+    }
+}
+
+fn one() -> usize {
+    1
+}
+
+fn half() -> f32 {
+    0.5
+}
+
+fn models_default() -> PathBuf {
+    PathBuf::from("models/mediapipe")
 }
 
 /// `[[camera]]`: one camera source, a stage of its own publishing frames on
@@ -47,8 +167,23 @@ pub struct CameraConfig {
     pub kind: CameraKind,
     /// `folder`: the directory of PNG/JPEG images, played in file name
     /// order; `video`: a video file (anything Debian's FFmpeg decodes).
+    /// Not for `v4l2`.
+    #[serde(default)]
     pub path: PathBuf,
-    /// Frames per second (default: a video's own rate; 30 for a folder).
+    /// `v4l2`: the capture device (`/dev/video0`).
+    pub device: Option<PathBuf>,
+    /// `v4l2`: the frame size asked of the driver (both or neither; default
+    /// 640×480); the nearest it offers is used and reported.
+    pub width: Option<u32>,
+    pub height: Option<u32>,
+    /// `v4l2`: `auto` (default), `mjpeg` or `yuyv`.
+    pub format: Option<String>,
+    /// `v4l2` and `video`: no frame for this long is a stalled camera (it
+    /// is counted and reopened). Default: 1 s or 10 frame intervals,
+    /// whichever is longer (docs/CAMERA.md).
+    pub stall_ms: Option<u64>,
+    /// Frames per second (default: a video's own rate; 30 for a folder and
+    /// for a V4L2 device, which runs at the offered rate nearest it).
     pub rate_hz: Option<f64>,
     /// Play at `rate_hz` (false: as fast as the stage can, e.g. offline).
     #[serde(default = "yes")]
@@ -63,6 +198,33 @@ impl CameraConfig {
     pub fn rate(&self, video_fps: Option<f64>) -> f64 {
         self.rate_hz.or(video_fps).unwrap_or(30.0)
     }
+
+    /// What a `v4l2` camera asks of its driver (`format` checked by validation).
+    pub fn v4l2_request(&self) -> teleopd_camera::v4l2::Request {
+        use teleopd_camera::v4l2::{DEFAULT_RATE_HZ, DEFAULT_SIZE, FormatPreference, Request};
+        let (width, height) = match (self.width, self.height) {
+            (Some(w), Some(h)) => (w, h),
+            _ => DEFAULT_SIZE,
+        };
+        Request {
+            width,
+            height,
+            rate_hz: self.rate_hz.unwrap_or(DEFAULT_RATE_HZ),
+            format: match self.format.as_deref() {
+                Some("mjpeg") => FormatPreference::Mjpeg,
+                Some("yuyv") => FormatPreference::Yuyv,
+                _ => FormatPreference::Auto,
+            },
+        }
+    }
+
+    /// The file or device the camera reads (for messages).
+    pub fn source_path(&self) -> &Path {
+        match (self.kind, &self.device) {
+            (CameraKind::V4l2, Some(d)) => d,
+            _ => &self.path,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -70,6 +232,8 @@ impl CameraConfig {
 pub enum CameraKind {
     Folder,
     Video,
+    /// A V4L2 capture device (`device = "/dev/video0"`).
+    V4l2,
 }
 
 /// `[recorder]`: taps every stream into MCAP (docs/RECORDING.md).
@@ -534,6 +698,149 @@ impl Loaded {
     }
 }
 
+/// A `v4l2` camera's keys. The device itself is not opened here: a camera
+/// may be plugged in later (the stage waits for it), and every stage
+/// validates the config when it starts, while the camera stage may be
+/// streaming from the device (`teleopd check` reports what it would run at).
+fn validate_v4l2(
+    cc: &CameraConfig,
+    key_err: &dyn Fn(&str, &dyn std::fmt::Display) -> anyhow::Error,
+) -> Result<()> {
+    if !cc.path.as_os_str().is_empty() {
+        return Err(key_err(
+            "path",
+            &"a v4l2 camera names its `device`, not a `path`",
+        ));
+    }
+    match &cc.device {
+        None => {
+            return Err(key_err(
+                "kind",
+                &"a v4l2 camera needs `device = \"/dev/videoN\"`",
+            ));
+        }
+        Some(d) if !d.is_absolute() => {
+            return Err(key_err(
+                "device",
+                &format!("{} is not an absolute device path", d.display()),
+            ));
+        }
+        Some(_) => {}
+    }
+    match (cc.width, cc.height) {
+        (None, None) => {}
+        (Some(w), Some(h)) => {
+            let max = teleopd_camera::MAX_SIDE;
+            for (key, v) in [("width", w), ("height", h)] {
+                if !(1..=max).contains(&v) {
+                    return Err(key_err(
+                        key,
+                        &format!("must be in 1..={max} pixels, got {v}"),
+                    ));
+                }
+            }
+        }
+        (Some(_), None) => return Err(key_err("width", &"give `height` with `width`")),
+        (None, Some(_)) => return Err(key_err("height", &"give `width` with `height`")),
+    }
+    if let Some(f) = &cc.format
+        && !["auto", "mjpeg", "yuyv"].contains(&f.as_str())
+    {
+        return Err(key_err(
+            "format",
+            &format!("unknown format {f:?} (auto, mjpeg, yuyv)"),
+        ));
+    }
+    for (key, set) in [("pace", !cc.pace), ("loop", !cc.r#loop)] {
+        if set {
+            return Err(key_err(key, &"a v4l2 camera runs at the camera's own pace"));
+        }
+    }
+    Ok(())
+}
+
+fn validate_landmarks(c: &Config, loc: &Located) -> Result<()> {
+    let mut seen = HashSet::new();
+    for l in &c.landmarks {
+        let span = l.span();
+        let lc = l.get_ref();
+        let err = |key: &str, e: &dyn std::fmt::Display| {
+            loc.err(loc.line_in(&span, key), &format!("landmarks.{key}"), e)
+        };
+        if !c.cameras.iter().any(|cam| cam.get_ref().name == lc.camera) {
+            let names: Vec<&str> = c
+                .cameras
+                .iter()
+                .map(|c| c.get_ref().name.as_str())
+                .collect();
+            return Err(err(
+                "camera",
+                &format!(
+                    "no [[camera]] named {:?} (configured: {names:?})",
+                    lc.camera
+                ),
+            ));
+        }
+        // The stage is `landmarks-<camera>`, a bus `Name` (31 bytes).
+        if lc.camera.len() > 21 {
+            return Err(err(
+                "camera",
+                &format!(
+                    "camera name {:?} is too long for a landmark stage (at most 21 bytes: the stage is `landmarks-<camera>`)",
+                    lc.camera
+                ),
+            ));
+        }
+        if !seen.insert(lc.camera.clone()) {
+            return Err(err(
+                "camera",
+                &format!("camera {:?} has two [[landmarks]] stages", lc.camera),
+            ));
+        }
+        if !(1..=teleopd_hand_landmarker::MAX_HANDS).contains(&lc.max_hands) {
+            return Err(err(
+                "max_hands",
+                &format!("must be 1 or 2, got {}", lc.max_hands),
+            ));
+        }
+        for (key, v) in [
+            ("min_detection", lc.min_detection),
+            ("min_presence", lc.min_presence),
+        ] {
+            if !(v > 0.0 && v < 1.0) {
+                return Err(err(key, &format!("must be in (0, 1), got {v}")));
+            }
+        }
+        if !(1..=16).contains(&lc.threads) {
+            return Err(err(
+                "threads",
+                &format!("must be in 1..=16, got {}", lc.threads),
+            ));
+        }
+        let (palm, landmark) = lc.model_paths();
+        for p in [palm, landmark] {
+            if !p.is_file() {
+                return Err(err(
+                    "models",
+                    &format!(
+                        "{} is missing: scripts/hand-models.sh makes MediaPipe's models there",
+                        p.display()
+                    ),
+                ));
+            }
+        }
+        if let Some(p) = &lc.onnxruntime
+            && !p.is_file()
+        {
+            return Err(err(
+                "onnxruntime",
+                &format!("{}: no such file", p.display()),
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn validate(c: &Config, loc: &Located) -> Result<()> {
     // Bounds: every integer setting is turned into nanoseconds, bytes or a
     // loop count somewhere; these keep each far from overflow and from values
@@ -609,9 +916,9 @@ fn validate(c: &Config, loc: &Located) -> Result<()> {
             ),
         ));
     }
-    if c.sources.is_empty() {
+    if c.sources.is_empty() && c.landmarks.is_empty() {
         return Err(anyhow!(
-            "{}: no [[source]]: nothing would drive the hands",
+            "{}: no [[source]] and no [[landmarks]]: nothing would drive the hands",
             loc.path.display()
         ));
     }
@@ -708,9 +1015,49 @@ fn validate(c: &Config, loc: &Located) -> Result<()> {
                 format!("must be in (0, 240] frames per second, got {r}"),
             ));
         }
+        let key_err = |key: &str, e: &dyn std::fmt::Display| {
+            loc.err(loc.line_in(&span, key), &format!("camera.{key}"), e)
+        };
+        if let Some(ms) = cc.stall_ms
+            && !(50..=60_000).contains(&ms)
+        {
+            return Err(key_err(
+                "stall_ms",
+                &format!("must be in [50, 60000] ms, got {ms}"),
+            ));
+        }
+        if cc.kind == CameraKind::V4l2 {
+            validate_v4l2(cc, &key_err)?;
+            continue;
+        }
+        for (key, set) in [
+            ("device", cc.device.is_some()),
+            ("width", cc.width.is_some()),
+            ("height", cc.height.is_some()),
+            ("format", cc.format.is_some()),
+            (
+                "stall_ms",
+                cc.kind == CameraKind::Folder && cc.stall_ms.is_some(),
+            ),
+        ] {
+            if set {
+                return Err(key_err(
+                    key,
+                    &format!("is for kind = \"v4l2\" cameras, not {:?}", cc.kind),
+                ));
+            }
+        }
+        if cc.path.as_os_str().is_empty() {
+            return Err(loc.err(
+                loc.line_in(&span, "kind"),
+                "camera.path",
+                "missing: the folder or video file to play",
+            ));
+        }
         let path_err =
             |e: &dyn std::fmt::Display| loc.err(loc.line_in(&span, "path"), "camera.path", e);
         match cc.kind {
+            CameraKind::V4l2 => unreachable!("checked above"),
             CameraKind::Folder => {
                 teleopd_camera::ImageFolder::open(&cc.path).map_err(|e| path_err(&e))?;
             }
@@ -725,6 +1072,7 @@ fn validate(c: &Config, loc: &Located) -> Result<()> {
             }
         }
     }
+    validate_landmarks(c, loc)?;
     c.wrist
         .validate()
         .map_err(|e| anyhow!("{}: [wrist]: {e}", loc.path.display()))?;

@@ -11,7 +11,7 @@ use teleopd_stages::{RetargetDrive, RetargetHand};
 
 use crate::config::{HandConfig, Loaded};
 use crate::hand_specs;
-use crate::stage::{camera, hand, ingest, recorder, retarget};
+use crate::stage::{camera, hand, ingest, landmarks, recorder, retarget};
 
 /// One `[[hand]]` with its spec loaded.
 #[derive(Debug, Clone)]
@@ -64,12 +64,13 @@ impl StageView {
 
 /// Every stage kind. A new kind is its module (with its `DEF`) and its
 /// entry here.
-pub const KINDS: [&StageDef; 5] = [
+pub const KINDS: [&StageDef; 6] = [
     &recorder::DEF,
     &ingest::DEF,
     &retarget::DEF,
     &hand::DEF,
     &camera::DEF,
+    &landmarks::DEF,
 ];
 
 /// One stage process: its kind and its argument. Also the hidden
@@ -247,6 +248,13 @@ impl Topology {
             stages.push(Stage::new(StageKind::with(&hand::DEF, &h.spec.name)));
         }
         stages.push(Stage::new(StageKind::of(&retarget::DEF)));
+        // Landmark stages read the cameras: started before them.
+        for l in &loaded.config.landmarks {
+            stages.push(Stage::new(StageKind::with(
+                &landmarks::DEF,
+                &l.get_ref().camera,
+            )));
+        }
         // Cameras and sources last (started after everything that reads them,
         // stopped first).
         for cam in &loaded.config.cameras {

@@ -3,6 +3,7 @@
 pub mod camera;
 pub mod hand;
 pub mod ingest;
+pub mod landmarks;
 pub mod metrics;
 pub mod recorder;
 pub mod retarget;
