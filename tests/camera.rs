@@ -331,3 +331,160 @@ fn a_folder_with_nothing_readable_left_exits_for_the_supervisor() {
         d.stderr()
     );
 }
+
+/// The demo (recorder off) with a V4L2 camera on `device`, plus `extra` keys.
+fn with_device(device: &str, extra: &str) -> String {
+    demo_config().replacen(
+        "[recorder]\nenabled = true",
+        "[recorder]\nenabled = false",
+        1,
+    ) + &format!("\n[[camera]]\nname = \"cam\"\nkind = \"v4l2\"\ndevice = {device:?}\n{extra}")
+}
+
+/// A V4L2 camera that is not there (unplugged, or not yet plugged in): the
+/// stage stays up, names the device and the reason, and tries again with
+/// the supervisor's backoff — a handful of tries, not a hot loop, and no
+/// restarts of the stage.
+#[test]
+fn a_missing_v4l2_device_is_retried_with_backoff_by_a_stage_that_stays_up() {
+    let _g = serial();
+    let device = "/dev/video99";
+    assert!(
+        !Path::new(device).exists(),
+        "{device} exists on this machine"
+    );
+    let mut d = Daemon::start(&unique_prefix("v4l"), Some(&with_device(device, "")));
+    d.wait_all_up(5);
+    let doc = d.wait_status("device retries", Duration::from_secs(10), |doc| {
+        counter(doc, "camera-cam", "device_errors") >= 3
+    });
+    assert_eq!(field(&doc, "camera-cam", "restarts"), 0, "{doc}");
+    // 100 ms doubling to 5 s: about ten tries in the first 20 s, whatever the
+    // machine's speed (a slower one only tries less often).
+    let t0 = Instant::now();
+    std::thread::sleep(Duration::from_secs(1));
+    let doc = d.status().expect("status");
+    let tries = counter(&doc, "camera-cam", "device_errors");
+    let bound = 10 + 10 * t0.elapsed().as_secs();
+    assert!(tries <= bound, "{tries} tries: a hot loop\n{doc}");
+    assert_eq!(counter(&doc, "camera-cam", "stalls"), 0);
+    let err = d.stderr();
+    assert!(
+        err.contains("/dev/video99: cannot open: No such file or directory")
+            && err.contains("retrying in"),
+        "{err}"
+    );
+}
+
+fn check(config: &Path) -> (Option<i32>, String, String) {
+    let o = Command::new(teleopd_bin())
+        .arg("check")
+        .arg(config)
+        .output()
+        .unwrap();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+/// config/camera-webcam.toml parses and validates; without a camera on this
+/// machine, `teleopd check` says it is not available now (with one, it
+/// reports what the driver set).
+#[test]
+fn the_webcam_example_config_is_valid() {
+    let path = teleopd_tests::repo_root().join("config/camera-webcam.toml");
+    let (code, out, err) = check(&path);
+    assert_eq!(code, Some(0), "{out}{err}");
+    assert!(out.contains("camera-webcam"), "{out}");
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("camera webcam: "))
+        .unwrap_or_else(|| panic!("no device line: {out}"));
+    if Path::new("/dev/video0").exists() {
+        assert!(line.contains("interval"), "{line}");
+    } else {
+        assert!(
+            line.contains("not available now")
+                && line.contains("/dev/video0: cannot open: No such file or directory"),
+            "{line}"
+        );
+    }
+}
+
+/// A V4L2 camera's keys are checked where they are written: each error
+/// names the line and the field.
+#[test]
+fn v4l2_camera_keys_are_checked_by_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("c.toml");
+    let cases: [(&str, &str, &str, &str); 6] = [
+        (
+            "/dev/video0",
+            "width = 640\n",
+            "camera.width",
+            "give `height` with `width`",
+        ),
+        (
+            "/dev/video0",
+            "format = \"h264\"\n",
+            "camera.format",
+            "unknown format \"h264\"",
+        ),
+        (
+            "/dev/video0",
+            "path = \"x\"\n",
+            "camera.path",
+            "names its `device`",
+        ),
+        ("video0", "", "camera.device", "not an absolute device path"),
+        (
+            "/dev/video0",
+            "stall_ms = 5\n",
+            "camera.stall_ms",
+            "must be in [50, 60000]",
+        ),
+        (
+            "/dev/video0",
+            "width = 0\nheight = 480\n",
+            "camera.width",
+            "must be in 1..=8192",
+        ),
+    ];
+    for (device, extra, field, msg) in cases {
+        let text = with_device(device, extra);
+        fs::write(&config, &text).unwrap();
+        let (code, out, err) = check(&config);
+        assert_eq!(code, Some(1), "{extra}: {out}{err}");
+        let key = field.trim_start_matches("camera.");
+        let line = text
+            .lines()
+            .collect::<Vec<_>>()
+            .iter()
+            .rposition(|l| l.starts_with(&format!("{key} =")))
+            .unwrap()
+            + 1;
+        assert!(
+            err.contains(&format!("c.toml:{line}: field `{field}`: ")) && err.contains(msg),
+            "{extra}: {err}"
+        );
+    }
+    // A folder camera with a device key: named as a v4l2-only key.
+    let images = tempfile::tempdir().unwrap();
+    write_png(&images.path().join("0001.png"), 4, 4, 0);
+    let text = camera_config(images.path()) + "device = \"/dev/video0\"\n";
+    fs::write(&config, &text).unwrap();
+    let (code, _, err) = check(&config);
+    assert_eq!(code, Some(1));
+    assert!(
+        err.contains("field `camera.device`: is for kind = \"v4l2\" cameras"),
+        "{err}"
+    );
+    // A v4l2 camera without a device.
+    let text = with_device("/dev/video0", "").replacen("device = \"/dev/video0\"\n", "", 1);
+    fs::write(&config, &text).unwrap();
+    let (code, _, err) = check(&config);
+    assert_eq!(code, Some(1));
+    assert!(err.contains("needs `device = \"/dev/videoN\"`"), "{err}");
+}

@@ -569,9 +569,12 @@ pub const TIMESTAMP_MONOTONIC: u32 = 0x0000_2000;
 /// CLOCK_MONOTONIC (`ktime_get_ns`, as a `timeval`) when its flags say
 /// `TIMESTAMP_MONOTONIC` (every capture driver since Linux 3.10; UVC takes
 /// it at the first USB packet of the frame) — the same clock, so this is
-/// `sec × 10⁹ + µs × 10³`. Any other stamp (unknown or copied: not a
-/// clock we can place), a zero stamp, or one after `now_ns` (the time the
-/// buffer was dequeued) gives `None`: the caller uses `now_ns`.
+/// `sec × 10⁹ + µs × 10³`. A stamp a little after `now_ns` (the time the
+/// buffer was dequeued) is `now_ns`: drivers that stamp the end of the
+/// frame's exposure ahead of time (vivid stamps start + one frame period)
+/// must not put capture after publication. Any other stamp (unknown or
+/// copied: not a clock we can place), a zero stamp, or one more than
+/// [`MAX_AHEAD_NS`] ahead gives `None`: the caller uses `now_ns`.
 pub fn capture_time_ns(flags: u32, sec: i64, usec: i64, now_ns: u64) -> Option<u64> {
     if flags & TIMESTAMP_MASK != TIMESTAMP_MONOTONIC || sec < 0 || !(0..1_000_000).contains(&usec) {
         return None;
@@ -579,8 +582,12 @@ pub fn capture_time_ns(flags: u32, sec: i64, usec: i64, now_ns: u64) -> Option<u
     let ns = (sec as u64)
         .checked_mul(1_000_000_000)?
         .checked_add(usec as u64 * 1000)?;
-    (ns > 0 && ns <= now_ns).then_some(ns)
+    (ns > 0 && ns <= now_ns.saturating_add(MAX_AHEAD_NS)).then_some(ns.min(now_ns))
 }
+
+/// The furthest ahead of its dequeue a driver's stamp is taken (clamped):
+/// a frame period at the slowest rate a camera runs (1 fps).
+pub const MAX_AHEAD_NS: u64 = 1_000_000_000;
 
 /// The driver's 32-bit frame sequence as a 64-bit frame index that keeps
 /// counting over the wrap, and the frames the driver dropped between two

@@ -252,7 +252,12 @@ fn driver_timestamps_are_monotonic_nanoseconds_or_none() {
     assert_eq!(capture_time_ns(0x4000, 4_999, 0, now), None);
     assert_eq!(capture_time_ns(0, 4_999, 0, now), None);
     assert_eq!(capture_time_ns(TIMESTAMP_MONOTONIC, 0, 0, now), None);
-    assert_eq!(capture_time_ns(TIMESTAMP_MONOTONIC, 5_001, 0, now), None);
+    // A stamp ahead of the dequeue (vivid's end-of-frame stamps): now.
+    assert_eq!(
+        capture_time_ns(TIMESTAMP_MONOTONIC, 5_000, 40_000, now),
+        Some(now)
+    );
+    assert_eq!(capture_time_ns(TIMESTAMP_MONOTONIC, 5_001, 1, now), None);
     assert_eq!(capture_time_ns(TIMESTAMP_MONOTONIC, -1, 0, now), None);
     assert_eq!(
         capture_time_ns(TIMESTAMP_MONOTONIC, 1, 1_000_000, now),
@@ -348,7 +353,10 @@ fn mjpeg_frames_decode_with_or_without_huffman_tables() {
     assert_eq!(has_huffman_tables(&bare), Some(false));
     // Without the AVI1 marker the decoder has no tables to decode it with.
     let mut plain = zune_jpeg::JpegDecoder::new(bare.as_slice());
-    assert!(plain.decode().is_err(), "a bare frame needs the standard tables");
+    assert!(
+        plain.decode().is_err(),
+        "a bare frame needs the standard tables"
+    );
     let mut again = vec![0u8; out.len()];
     d.decode(&bare, 32, 16, &mut again).unwrap();
     assert_eq!(

@@ -17,5 +17,8 @@ pub fn run(config: &Path) -> Result<()> {
         stages.len(),
         names.join(", ")
     )?;
+    for line in crate::stage::camera::describe_devices(&loaded) {
+        outln!("{line}")?;
+    }
     Ok(())
 }
