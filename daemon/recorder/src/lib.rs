@@ -8,6 +8,8 @@
 //!   (generic over `T: Message`, so a message type needs no code here);
 //! - [`foxglove`]: extra Foxglove-friendly channels (frame transforms, a scene of
 //!   the hand landmarks, `sensor_msgs/msg/JointState` in CDR);
+//! - [`image_annotations`]: a camera's hands drawn on its video
+//!   (`foxglove.ImageAnnotations`);
 //! - [`Recorder`]: the MCAP writer (chunked, flushed every second, rotated,
 //!   with sequence-gap counting);
 //! - [`run_recorder`]: the stage loop the binary calls;
@@ -24,6 +26,7 @@ pub mod codec;
 pub mod file_reader;
 pub mod foxglove;
 pub mod image;
+pub mod image_annotations;
 mod inspect;
 mod json_text;
 mod kind;

@@ -9,10 +9,13 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use mcap::records::{MessageHeader, Metadata};
-use teleopd_ipc_schemas::{HandLandmarks, HandState, SequenceStep, WristPose, sequence_step};
+use teleopd_ipc_schemas::{
+    HandImageLandmarks, HandLandmarks, HandState, SequenceStep, WristPose, sequence_step,
+};
 
 use crate::foxglove;
 use crate::image::{self, ImageBuffer, ImageInfo, RAW_IMAGE_SCHEMA_NAME, raw_image_descriptor};
+use crate::image_annotations::{self, FrameHands};
 use crate::kind::{BusMessage, Payload};
 use crate::time_base::{self, TimeBase};
 use crate::{Message, MessageKind, ServiceSpec};
@@ -261,6 +264,8 @@ struct Channels {
     scene: Option<u16>,
     /// sensor_msgs/msg/JointState (hand states).
     joint_state: Option<u16>,
+    /// foxglove.ImageAnnotations (a camera's hands).
+    annotations: Option<u16>,
 }
 
 /// The `std_msgs/msg/String` schema text and name.
@@ -286,6 +291,8 @@ struct SeqState {
     /// The landmark views (scene, transform) last written: capture time
     /// and `valid`.
     view: Option<(u64, u8)>,
+    /// A camera's hands of the frame being drawn (`…/hands/annotations`).
+    frame: FrameHands,
 }
 
 /// The shortest time between two landmark views (`…/landmarks/scene` and
@@ -677,6 +684,8 @@ impl Recorder {
         let ch = seg.channels[service].as_ref().expect("created above");
         let spec = &self.services[service];
         let buf = &mut self.scratch;
+        let frame = &mut self.seq[service].frame;
+        let time = self.time;
         let result = (|| {
             msg.encode_into(buf);
             seg.writer.write_to_known_channel(&header(ch.main), buf)?;
@@ -703,6 +712,15 @@ impl Recorder {
             {
                 foxglove::joint_state_cdr(s, &spec.joint_names, stamp, spec.effort_scale, buf);
                 seg.writer.write_to_known_channel(&header(js), buf)?;
+            }
+            if let Some(m) = any.downcast_ref::<HandImageLandmarks>()
+                && let Some(an) = ch.annotations
+            {
+                // One drawing per frame, stamped like the frame's image.
+                let log_time = time.to_mcap(log_time_ns);
+                frame.push(m, |hands| {
+                    write_annotations(&mut seg.writer, an, hands, time, log_time, buf)
+                })?;
             }
             Ok(())
         })();
@@ -1018,9 +1036,37 @@ impl Recorder {
         self.messages
     }
 
+    /// The annotations of frames whose last hand never came (a message lost
+    /// just before the end), so the file has every frame's drawing.
+    fn draw_waiting_frames(&mut self) -> Result<(), RecorderError> {
+        let now = self.time.to_mcap(teleopd_bus::monotonic_ns());
+        let time = self.time;
+        let Some(seg) = self.segment.as_mut() else {
+            return Ok(());
+        };
+        let buf = &mut self.scratch;
+        for (state, ch) in self.seq.iter_mut().zip(&seg.channels) {
+            let Some(an) = ch.as_ref().and_then(|c| c.annotations) else {
+                continue;
+            };
+            let written = state
+                .frame
+                .flush(|hands| write_annotations(&mut seg.writer, an, hands, time, now, buf));
+            if let Err(source) = written {
+                self.failed = true;
+                return Err(RecorderError::Write {
+                    path: seg.path.clone(),
+                    source,
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// Write the gaps metadata, the summary and footer, and close the file.
     pub fn finish(mut self) -> Result<RecordingSummary, RecorderError> {
         if !self.failed {
+            self.draw_waiting_frames()?;
             self.close_segment()?;
         }
         Ok(RecordingSummary {
@@ -1033,6 +1079,29 @@ impl Recorder {
                 .collect(),
         })
     }
+}
+
+/// One frame's `hands` as `foxglove.ImageAnnotations` on channel `an`,
+/// stamped (timestamp and publish time) with the frame's capture time on the
+/// file's clock: the stamp of that frame's image.
+fn write_annotations(
+    w: &mut McapWriter,
+    an: u16,
+    hands: &[HandImageLandmarks],
+    time: TimeBase,
+    log_time: u64,
+    buf: &mut Vec<u8>,
+) -> Result<(), mcap::McapError> {
+    let first = &hands[0].header;
+    let at = time.to_mcap(first.capture_time_ns);
+    image_annotations::image_annotations(hands, at, buf);
+    let h = MessageHeader {
+        channel_id: an,
+        sequence: first.sequence as u32,
+        log_time,
+        publish_time: at,
+    };
+    w.write_to_known_channel(&h, buf)
 }
 
 /// The schema(s) and channel(s) of one service in `w` (the writer deduplicates
@@ -1051,6 +1120,7 @@ fn add_channels(
         tf: None,
         scene: None,
         joint_state: None,
+        annotations: None,
     };
     if !foxglove_channels {
         return Ok(c);
@@ -1067,6 +1137,12 @@ fn add_channels(
         "foxglove.SceneUpdate",
         "jsonschema",
         foxglove::SCENE_UPDATE_SCHEMA.as_bytes(),
+        "json",
+    );
+    const ANNOTATIONS: Derived = (
+        image_annotations::IMAGE_ANNOTATIONS_SCHEMA_NAME,
+        "jsonschema",
+        image_annotations::IMAGE_ANNOTATIONS_SCHEMA.as_bytes(),
         "json",
     );
     const JOINT_STATE: Derived = (
@@ -1088,6 +1164,8 @@ fn add_channels(
         c.scene = Some(derived("scene", SCENE)?);
     } else if s.kind.is::<HandState>() {
         c.joint_state = Some(derived("joint_state", JOINT_STATE)?);
+    } else if s.kind.is::<HandImageLandmarks>() {
+        c.annotations = Some(derived("annotations", ANNOTATIONS)?);
     }
     Ok(c)
 }

@@ -784,3 +784,190 @@ fn landmark_views_are_limited_to_200_per_second_the_json_keeps_every_frame() {
     assert_eq!(count("teleop/right/landmarks/scene"), views);
     assert_eq!(count("teleop/right/landmarks/tf"), views);
 }
+
+/// The protobuf `timestamp` (field 1: seconds, nanos) at the start of a
+/// recorded CompressedImage / RawImage, in ns.
+fn image_timestamp_ns(data: &[u8]) -> u64 {
+    fn varint(b: &[u8], at: &mut usize) -> u64 {
+        let mut v = 0u64;
+        for shift in (0..64).step_by(7) {
+            let byte = b[*at];
+            *at += 1;
+            v |= u64::from(byte & 0x7f) << shift;
+            if byte < 0x80 {
+                break;
+            }
+        }
+        v
+    }
+    assert_eq!(data[0], 0x0a, "the timestamp comes first");
+    let mut at = 1;
+    let len = varint(data, &mut at) as usize;
+    let end = at + len;
+    let (mut sec, mut nanos) = (0, 0);
+    while at < end {
+        let tag = varint(data, &mut at);
+        let v = varint(data, &mut at);
+        match tag {
+            0x08 => sec = v,
+            0x10 => nanos = v,
+            _ => panic!("unexpected timestamp field {tag:#x}"),
+        }
+    }
+    sec * 1_000_000_000 + nanos
+}
+
+/// A camera's hands become one `foxglove.ImageAnnotations` per frame on
+/// `…/hands/annotations`, stamped exactly like that frame's image (Foxglove
+/// pairs them by it), with both hands of a two-hand frame in one message
+/// and an empty one for a frame without a hand; it validates against its
+/// schema.
+#[test]
+fn camera_hands_are_drawn_on_the_timeline_of_their_frames() {
+    use teleopd_ipc_schemas::{HandImageLandmarks, side};
+    use teleopd_recorder::file_reader::{FileRecord, scan};
+
+    let dir = tempfile::tempdir().unwrap();
+    let hands_topic = "teleop/camera/front/hands";
+    let frames_topic = "teleop/camera/front/frames";
+    let services = vec![ServiceSpec::new(
+        hands_topic,
+        MessageKind::HandImageLandmarks,
+    )];
+    let mut rec = Recorder::create(dir.path(), &services, options()).unwrap();
+    let (w, h) = (32u32, 24u32);
+    let pixels = vec![90u8; (w * h * 3) as usize];
+    let mut seq = 0;
+    // Frames 0..10: one right hand, two hands on frame 4, none on frame 7.
+    for f in 0..10u64 {
+        let capture = 5_000_000_123 + f * 33_333_333;
+        let info = ImageInfo {
+            sequence: f,
+            capture_time_ns: capture,
+            frame_id: "camera_front",
+            width: w,
+            height: h,
+            encoding: "rgb8",
+            step: w * 3,
+        };
+        rec.record_image(frames_topic, &info, &pixels, capture + 1_000_000)
+            .unwrap();
+        let sides: &[u8] = match f {
+            4 => &[side::RIGHT, side::LEFT],
+            7 => &[],
+            _ => &[side::RIGHT],
+        };
+        let base = HandImageLandmarks {
+            frame_sequence: f,
+            frame_index: f,
+            width: w,
+            height: h,
+            hand_count: sides.len() as u32,
+            ..HandImageLandmarks::default()
+        };
+        let mut send = |m: HandImageLandmarks| {
+            let mut m = m;
+            m.header = teleopd_ipc_schemas::Header::new(9, seq, capture, capture + 20_000_000);
+            seq += 1;
+            rec.record_at(0, &m, capture + 21_000_000).unwrap();
+        };
+        if sides.is_empty() {
+            send(base);
+        }
+        for (i, &s) in sides.iter().enumerate() {
+            let mut m = base;
+            m.side = s;
+            m.valid = 1;
+            m.hand_index = i as u8;
+            m.presence = 0.9;
+            m.crop = [16.0, 12.0, 10.0, 10.0, 0.3];
+            for (k, p) in m.points.iter_mut().enumerate() {
+                *p = [k as f64, 2.0 * k as f64, 0.0];
+            }
+            send(m);
+        }
+    }
+    let path = rec.finish().unwrap().files[0].clone();
+    let info = inspect(&path).unwrap();
+    let ch = info
+        .channels
+        .iter()
+        .find(|c| c.topic == "teleop/camera/front/hands/annotations")
+        .unwrap_or_else(|| panic!("no annotation channel: {:?}", info.channels));
+    assert_eq!(
+        (
+            ch.schema.as_str(),
+            ch.message_encoding.as_str(),
+            ch.messages
+        ),
+        ("foxglove.ImageAnnotations", "json", 10)
+    );
+    let hands = info
+        .channels
+        .iter()
+        .find(|c| c.topic == hands_topic)
+        .unwrap();
+    assert_eq!(hands.messages, 11, "every message on the JSON channel");
+
+    let buf = std::fs::read(&path).unwrap();
+    let mut topics = std::collections::HashMap::new();
+    let mut schema: Option<Value> = None;
+    let mut images = Vec::new();
+    let mut drawings = Vec::new();
+    scan(&buf, |r| {
+        match r {
+            FileRecord::Schema {
+                name: "foxglove.ImageAnnotations",
+                data,
+                ..
+            } => {
+                schema = Some(serde_json::from_slice(data).unwrap());
+            }
+            FileRecord::Channel { id, topic, .. } => {
+                topics.insert(id, topic.to_string());
+            }
+            FileRecord::Message {
+                channel_id,
+                publish_time,
+                data,
+                ..
+            } => match topics[&channel_id].as_str() {
+                t if t == frames_topic => images.push(image_timestamp_ns(data)),
+                "teleop/camera/front/hands/annotations" => {
+                    let v: Value = serde_json::from_slice(data).unwrap();
+                    drawings.push((publish_time, v));
+                }
+                _ => {}
+            },
+            _ => {}
+        }
+        true
+    })
+    .unwrap();
+    let schema = schema.expect("the annotation schema");
+    assert_eq!(images.len(), 10);
+    for (f, (publish, d)) in drawings.iter().enumerate() {
+        validate(&schema, d, "annotations").unwrap();
+        let ts = &d["timestamp"];
+        let stamp = ts["sec"].as_u64().unwrap() * 1_000_000_000 + ts["nsec"].as_u64().unwrap();
+        assert_eq!(stamp, images[f], "frame {f}: the image's own timestamp");
+        assert_eq!(*publish, stamp);
+        let (points, texts) = (
+            d["points"].as_array().unwrap(),
+            d["texts"].as_array().unwrap(),
+        );
+        let hands_drawn = match f {
+            4 => 2,
+            7 => 0,
+            _ => 1,
+        };
+        assert_eq!(
+            (points.len(), texts.len()),
+            (3 * hands_drawn, hands_drawn),
+            "frame {f}"
+        );
+        if f == 4 {
+            assert_ne!(points[0]["outline_color"], points[3]["outline_color"]);
+        }
+    }
+}
