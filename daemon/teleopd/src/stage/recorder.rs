@@ -160,7 +160,8 @@ pub fn services(loaded: &Loaded) -> Result<Vec<ServiceSpec>> {
             );
         }
     }
-    for side in source_sides(loaded) {
+    let sides = source_sides(loaded);
+    for side in &sides {
         out.push(ServiceSpec::new(
             service::landmarks(side),
             MessageKind::HandLandmarks,
@@ -169,6 +170,25 @@ pub fn services(loaded: &Loaded) -> Result<Vec<ServiceSpec>> {
             service::wrist_pose(side),
             MessageKind::WristPose,
         ));
+    }
+    // A landmark stage publishes either hand's landmarks (no wrist pose: its
+    // landmarks carry the wrist) and its camera's image landmarks, from its
+    // first frame on.
+    for l in &loaded.config.landmarks {
+        out.push(ServiceSpec::new(
+            service::camera_hands(&l.get_ref().camera),
+            MessageKind::HandImageLandmarks,
+        ));
+    }
+    if !loaded.config.landmarks.is_empty() {
+        for side in ["right", "left"] {
+            if !sides.contains(&side) {
+                out.push(ServiceSpec::new(
+                    service::landmarks(side),
+                    MessageKind::HandLandmarks,
+                ));
+            }
+        }
     }
     for s in Topology::resolve(loaded)?.stages {
         if s.name != STAGE {
@@ -404,6 +424,40 @@ mod tests {
                 "{names:?}"
             );
         }
+    }
+
+    #[test]
+    fn a_landmark_stage_is_recorded_from_its_first_frame() {
+        // The config check wants the model files to be there (any bytes).
+        let models = std::env::temp_dir().join(format!("recorder-models-{}", std::process::id()));
+        std::fs::create_dir_all(&models).unwrap();
+        for f in ["palm_detection_full.onnx", "hand_landmark_full.onnx"] {
+            std::fs::write(models.join(f), b"").unwrap();
+        }
+        let l = loaded(&format!(
+            "[[camera]]\nname = \"front\"\nkind = \"v4l2\"\ndevice = \"/dev/video0\"\n\n[[landmarks]]\ncamera = \"front\"\nmodels = {:?}\n\n[[source]]\nkind = \"synthetic\"\nside = \"right\"\n\n[[hand]]\nspec = \"shadow_right\"\n",
+            models.display().to_string()
+        ));
+        let _ = std::fs::remove_dir_all(&models);
+        let s = services(&l).unwrap();
+        let kinds: Vec<(&str, MessageKind)> =
+            s.iter().map(|s| (s.service.as_str(), s.kind)).collect();
+        for (t, k) in [
+            ("teleop/camera/front/hands", MessageKind::HandImageLandmarks),
+            ("teleop/right/landmarks", MessageKind::HandLandmarks),
+            ("teleop/left/landmarks", MessageKind::HandLandmarks),
+        ] {
+            assert_eq!(
+                kinds.iter().filter(|(name, _)| *name == t).count(),
+                1,
+                "{t} once: {kinds:?}"
+            );
+            assert!(kinds.contains(&(t, k)), "{t}: {kinds:?}");
+        }
+        // The synthetic source's wrist pose; none for the side only the
+        // landmark stage drives.
+        assert!(kinds.iter().any(|(t, _)| *t == "teleop/right/wrist_pose"));
+        assert!(!kinds.iter().any(|(t, _)| *t == "teleop/left/wrist_pose"));
     }
 
     #[test]
