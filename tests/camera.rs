@@ -376,10 +376,12 @@ fn a_missing_v4l2_device_is_retried_with_backoff_by_a_stage_that_stays_up() {
     );
 }
 
+/// `teleopd check` run in the checkout (configs name paths relative to it).
 fn check(config: &Path) -> (Option<i32>, String, String) {
     let o = Command::new(teleopd_bin())
         .arg("check")
         .arg(config)
+        .current_dir(teleopd_tests::repo_root())
         .output()
         .unwrap();
     (
@@ -487,4 +489,127 @@ fn v4l2_camera_keys_are_checked_by_line() {
     let (code, _, err) = check(&config);
     assert_eq!(code, Some(1));
     assert!(err.contains("needs `device = \"/dev/videoN\"`"), "{err}");
+}
+
+/// `[[landmarks]]` keys are checked with the line and field named: a camera
+/// that does not exist, a second stage on one camera, out-of-range numbers,
+/// missing models, an unknown key, a camera name too long for the stage name.
+#[test]
+fn landmarks_keys_are_checked_by_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = teleopd_tests::repo_root();
+    let video = root.join("data/video/human_hand.mp4");
+    let models = root.join("models/mediapipe");
+    let base = |camera: &str, landmarks: &str| {
+        format!(
+            "[[camera]]\nname = \"{camera}\"\nkind = \"video\"\npath = \"{}\"\n\n[[landmarks]]\n{landmarks}\n\n[[hand]]\nspec = \"shadow_right\"\n",
+            video.display()
+        )
+    };
+    let m = format!("models = \"{}\"", models.display());
+    let ok = base("front", &format!("camera = \"front\"\n{m}"));
+    let path = dir.path().join("ok.toml");
+    std::fs::write(&path, &ok).unwrap();
+    let (code, out, err) = check(&path);
+    assert_eq!(code, Some(0), "{out}{err}");
+    assert!(out.contains("landmarks-front"), "{out}");
+
+    let cases = [
+        (
+            base("front", &format!("camera = \"side\"\n{m}")),
+            7,
+            "landmarks.camera",
+            "no [[camera]] named \"side\"",
+        ),
+        (
+            base("front", &format!("camera = \"front\"\n{m}\nmax_hands = 3")),
+            9,
+            "landmarks.max_hands",
+            "must be 1 or 2",
+        ),
+        (
+            base(
+                "front",
+                &format!("camera = \"front\"\n{m}\nmin_detection = 1.5"),
+            ),
+            9,
+            "landmarks.min_detection",
+            "(0, 1)",
+        ),
+        (
+            base(
+                "front",
+                &format!("camera = \"front\"\n{m}\nmin_presence = nan"),
+            ),
+            9,
+            "landmarks.min_presence",
+            "(0, 1)",
+        ),
+        (
+            base("front", &format!("camera = \"front\"\n{m}\nthreads = 0")),
+            9,
+            "landmarks.threads",
+            "1..=16",
+        ),
+        (
+            base("front", "camera = \"front\"\nmodels = \"/nonexistent\""),
+            8,
+            "landmarks.models",
+            "scripts/hand-models.sh",
+        ),
+        (
+            base(
+                "front",
+                &format!("camera = \"front\"\n{m}\nonnxruntime = \"/nonexistent.so\""),
+            ),
+            9,
+            "landmarks.onnxruntime",
+            "no such file",
+        ),
+        (
+            base(
+                "a_camera_name_of_22_ch",
+                &format!("camera = \"a_camera_name_of_22_ch\"\n{m}"),
+            ),
+            7,
+            "landmarks.camera",
+            "at most 21 bytes",
+        ),
+        (
+            base(
+                "front",
+                &format!("camera = \"front\"\n{m}\nmodle = \"lite\""),
+            ),
+            9,
+            "modle",
+            "unknown field",
+        ),
+        (
+            base(
+                "front",
+                &format!("camera = \"front\"\n{m}\nmodel = \"huge\""),
+            ),
+            9,
+            "model",
+            "unknown variant",
+        ),
+    ];
+    for (i, (text, line, field, what)) in cases.iter().enumerate() {
+        let path = dir.path().join(format!("bad{i}.toml"));
+        std::fs::write(&path, text).unwrap();
+        let (code, out, err) = check(&path);
+        assert_eq!(code, Some(1), "case {i}: {out}{err}");
+        let want = format!("bad{i}.toml:{line}: ");
+        assert!(
+            err.contains(&want) && err.contains(&format!("`{field}`")) && err.contains(what),
+            "case {i}: want {want:?}, {field:?} and {what:?} in: {err}"
+        );
+    }
+    // Two landmark stages on one camera.
+    let twice = format!("{ok}\n[[landmarks]]\ncamera = \"front\"\n{m}\n");
+    let path = dir.path().join("twice.toml");
+    std::fs::write(&path, twice).unwrap();
+    let (code, _, err) = check(&path);
+    assert_eq!(code, Some(1));
+    assert!(err.contains("two [[landmarks]] stages"), "{err}");
 }

@@ -15,6 +15,7 @@ pub mod anchors;
 pub mod crop;
 pub mod landmark;
 pub mod onnx;
+pub mod overlay;
 pub mod palm;
 pub mod rect;
 
