@@ -612,4 +612,28 @@ fn landmarks_keys_are_checked_by_line() {
     let (code, _, err) = check(&path);
     assert_eq!(code, Some(1));
     assert!(err.contains("two [[landmarks]] stages"), "{err}");
+    // A model that is not the one the stage runs: refused by check, not
+    // left to fail at start.
+    let wrong = dir.path().join("wrong-models");
+    std::fs::create_dir(&wrong).unwrap();
+    for name in ["palm_detection_full.onnx", "hand_landmark_full.onnx"] {
+        std::fs::copy(models.join("hand_landmark_full.onnx"), wrong.join(name)).unwrap();
+    }
+    let path = dir.path().join("wrong.toml");
+    std::fs::write(
+        &path,
+        base(
+            "front",
+            &format!("camera = \"front\"\nmodels = \"{}\"", wrong.display()),
+        ),
+    )
+    .unwrap();
+    let (code, _, err) = check(&path);
+    assert_eq!(code, Some(1));
+    assert!(
+        err.contains("[[landmarks]] of camera front")
+            && err.contains("palm detector model")
+            && err.contains("[1, 3, 192, 192]"),
+        "{err}"
+    );
 }

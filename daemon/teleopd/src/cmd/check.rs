@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 
 use crate::config::Loaded;
 use crate::topology::Topology;
@@ -10,6 +10,25 @@ use crate::topology::Topology;
 pub fn run(config: &Path) -> Result<()> {
     let loaded = Loaded::from_file(config)?;
     let stages = Topology::resolve(&loaded)?.stages;
+    // Load the landmark models now: a wrong or broken model file is an
+    // error here, not a stage that fails at start and is restarted.
+    let mut models = Vec::new();
+    for l in &loaded.config.landmarks {
+        let lc = l.get_ref();
+        let m = crate::stage::landmarks::load_models(lc).with_context(|| {
+            format!(
+                "{}: [[landmarks]] of camera {}",
+                config.display(),
+                lc.camera
+            )
+        })?;
+        models.push(format!(
+            "landmarks {}: MediaPipe {} models load and match ({} execution provider)",
+            lc.camera,
+            lc.model.as_str(),
+            m.provider()
+        ));
+    }
     let names: Vec<&str> = stages.iter().map(|s| s.name.as_str()).collect();
     outln!(
         "{}: ok ({} stages: {})",
@@ -18,6 +37,9 @@ pub fn run(config: &Path) -> Result<()> {
         names.join(", ")
     )?;
     for line in crate::stage::camera::describe_devices(&loaded) {
+        outln!("{line}")?;
+    }
+    for line in models {
         outln!("{line}")?;
     }
     Ok(())
