@@ -19,6 +19,11 @@ Each case first processes --warmup frames untimed (frames 0..warmup-1; tracking 
 from them), then times the next frames. Prints one JSON line per case on stdout:
 wall ms and process CPU ms per frame (all of MediaPipe's threads), median and p99 by
 nearest rank, with nproc and the load average before and after.
+
+--serve (what benches/landmarks.rs uses, to alternate its runs with these on the same
+frames in one session): decode once, print {"ready": ...}, then run each case named on
+a line of stdin and answer with its JSON line, every frame's times included
+(wall_samples_ms, cpu_samples_ms: the caller pools rounds); ends at end of input.
 """
 import argparse
 import json
@@ -45,11 +50,12 @@ def decode_ffmpeg(path):
     size = subprocess.run(
         ["ffprobe", "-v", "error", "-select_streams", "v:0", "-show_entries",
          "stream=width,height", "-of", "csv=p=0", path],
-        check=True, capture_output=True, text=True).stdout
+        check=True, capture_output=True, text=True, stdin=subprocess.DEVNULL).stdout
     width, height = (int(v) for v in size.strip().split(","))
     raw = subprocess.run(
         ["ffmpeg", "-v", "error", "-i", path, "-f", "rawvideo", "-pix_fmt", "rgb24", "-"],
-        check=True, capture_output=True).stdout
+        # Not our stdin: ffmpeg would read the --serve commands off it.
+        check=True, capture_output=True, stdin=subprocess.DEVNULL).stdout
     return width, height, np.frombuffer(raw, np.uint8).reshape(-1, height, width, 3)
 
 
@@ -88,6 +94,41 @@ def time_case(frames, static, complexity, warmup, count):
     return wall, cpu, found
 
 
+def samples(values):
+    return [round(v, 4) for v in values]
+
+
+def run_case(name, frames, width, height, a, with_samples):
+    import mediapipe as mp
+
+    static, complexity = CASES[name]
+    count = a.static_frames if static else a.tracking_frames
+    if a.warmup + count > len(frames):
+        sys.exit(f"{name}: {a.warmup} + {count} frames wanted, the video has {len(frames)}")
+    load_before = loadavg()
+    wall, cpu, found = time_case(frames, static, complexity, a.warmup, count)
+    return {
+        "case": name,
+        "mediapipe": mp.__version__,
+        "model_complexity": complexity,
+        "static_image_mode": static,
+        "width": width,
+        "height": height,
+        "warmup": a.warmup,
+        "frames": count,
+        "first_frame": a.warmup,
+        "found": found,
+        "wall_ms": stats(wall),
+        "cpu_ms": stats(cpu),
+        "nproc": os.cpu_count(),
+        "cpus_allowed": len(os.sched_getaffinity(0)),
+        "loadavg_before": load_before,
+        "loadavg_after": loadavg(),
+        **({"wall_samples_ms": samples(wall), "cpu_samples_ms": samples(cpu)}
+           if with_samples else {}),
+    }
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--video", default=VIDEO)
@@ -95,36 +136,31 @@ def main():
     ap.add_argument("--static-frames", type=int, default=100)
     ap.add_argument("--tracking-frames", type=int, default=300)
     ap.add_argument("--warmup", type=int, default=10)
+    ap.add_argument("--samples", action="store_true",
+                    help="add every frame's wall and CPU ms (always with --serve)")
+    ap.add_argument("--serve", action="store_true",
+                    help="run the cases named on stdin, one per line (see above)")
     a = ap.parse_args()
 
     import mediapipe as mp
 
     width, height, frames = decode_ffmpeg(a.video)
+    # Only the frames a case can reach stay in memory (the whole video is 1.7 GB).
+    frames = frames[:a.warmup + max(a.static_frames, a.tracking_frames)].copy()
+    if a.serve:
+        print(json.dumps({"ready": True, "mediapipe": mp.__version__,
+                          "frames": len(frames)}), flush=True)
+        for line in sys.stdin:
+            name = line.strip()
+            if not name:
+                continue
+            if name not in CASES:
+                print(json.dumps({"case": name, "error": "unknown case"}), flush=True)
+                continue
+            print(json.dumps(run_case(name, frames, width, height, a, True)), flush=True)
+        return 0
     for name in a.cases:
-        static, complexity = CASES[name]
-        count = a.static_frames if static else a.tracking_frames
-        if a.warmup + count > len(frames):
-            sys.exit(f"{name}: {a.warmup} + {count} frames wanted, the video has {len(frames)}")
-        load_before = loadavg()
-        wall, cpu, found = time_case(frames, static, complexity, a.warmup, count)
-        print(json.dumps({
-            "case": name,
-            "mediapipe": mp.__version__,
-            "model_complexity": complexity,
-            "static_image_mode": static,
-            "width": width,
-            "height": height,
-            "warmup": a.warmup,
-            "frames": count,
-            "first_frame": a.warmup,
-            "found": found,
-            "wall_ms": stats(wall),
-            "cpu_ms": stats(cpu),
-            "nproc": os.cpu_count(),
-            "cpus_allowed": len(os.sched_getaffinity(0)),
-            "loadavg_before": load_before,
-            "loadavg_after": loadavg(),
-        }), flush=True)
+        print(json.dumps(run_case(name, frames, width, height, a, a.samples)), flush=True)
     return 0
 
 
