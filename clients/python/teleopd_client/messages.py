@@ -229,6 +229,21 @@ class HandImageLandmarks(_Message):
     ]
 
 
+class FrameHeader(_Message):
+    """The user header of a camera frame sample (teleop/camera/<name>/frames); the pixels are its payload."""
+
+    _type_name = "teleopd.FrameHeader"
+    _fields_ = [
+        ("header", Header),
+        ("width", c_u32),
+        ("height", c_u32),
+        ("stride", c_u32),
+        ("pixel_format", c_u32),
+        ("frame_index", c_u64),
+        ("len", c_u64),
+    ]
+
+
 #: Every mirrored type, by its Rust name.
 ALL = {
     cls.__name__: cls
@@ -244,6 +259,7 @@ ALL = {
         LatencySummary,
         StageStatus,
         HandImageLandmarks,
+        FrameHeader,
     )
 }
 

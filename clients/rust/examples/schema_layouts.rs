@@ -38,13 +38,22 @@ fn iceoryx2_type_name(layout_name: &str) -> &'static str {
         "LatencySummary" => type_name::<LatencySummary>(),
         "StageStatus" => type_name::<StageStatus>(),
         "HandImageLandmarks" => type_name::<schemas::HandImageLandmarks>(),
+        "FrameHeader" => type_name::<schemas::FrameHeader>(),
         "Name" => type_name::<Name>(),
         other => panic!("schema_layouts: add {other} to the type-name table"),
     }
 }
 
 fn main() {
-    let mut types: Vec<Value> = layouts::all()
+    // Every registered message, and the camera frames' user header (not a
+    // message of its own: it heads a `[u8]` payload).
+    let mut all = layouts::all();
+    for l in layouts::of::<schemas::FrameHeader>() {
+        if !all.iter().any(|a| a.type_name == l.type_name) {
+            all.push(l);
+        }
+    }
+    let mut types: Vec<Value> = all
         .iter()
         .map(|l| {
             json!({
