@@ -10,6 +10,7 @@ step() { printf '\n== %s ==\n' "$*"; }
 step "Python environment (.venv)"
 scripts/python-env.sh
 scripts/system-deps.sh   # Debian packages of the service sandbox tests (docs/SERVICE.md)
+scripts/vivid-vm/run.sh  # V4L2 against the vivid driver in a VM: opt-in, TELEOPD_VIVID=1 (docs/CAMERA.md)
 
 step "cargo fmt --check"
 cargo fmt --all -- --check
