@@ -820,8 +820,9 @@ fn image_timestamp_ns(data: &[u8]) -> u64 {
 /// A camera's hands become one `foxglove.ImageAnnotations` per frame on
 /// `…/hands/annotations`, stamped exactly like that frame's image (Foxglove
 /// pairs them by it), with both hands of a two-hand frame in one message
-/// and an empty one for a frame without a hand; it validates against its
-/// schema.
+/// and an empty one for a frame without a hand; a last frame whose second
+/// hand never came is still drawn when the file is finished; it validates
+/// against its schema.
 #[test]
 fn camera_hands_are_drawn_on_the_timeline_of_their_frames() {
     use teleopd_ipc_schemas::{HandImageLandmarks, side};
@@ -838,8 +839,9 @@ fn camera_hands_are_drawn_on_the_timeline_of_their_frames() {
     let (w, h) = (32u32, 24u32);
     let pixels = vec![90u8; (w * h * 3) as usize];
     let mut seq = 0;
-    // Frames 0..10: one right hand, two hands on frame 4, none on frame 7.
-    for f in 0..10u64 {
+    // Frames 0..11: one right hand, two hands on frame 4, none on frame 7;
+    // frame 10, the last, has two hands but its second message was lost.
+    for f in 0..11u64 {
         let capture = 5_000_000_123 + f * 33_333_333;
         let info = ImageInfo {
             sequence: f,
@@ -853,7 +855,7 @@ fn camera_hands_are_drawn_on_the_timeline_of_their_frames() {
         rec.record_image(frames_topic, &info, &pixels, capture + 1_000_000)
             .unwrap();
         let sides: &[u8] = match f {
-            4 => &[side::RIGHT, side::LEFT],
+            4 | 10 => &[side::RIGHT, side::LEFT],
             7 => &[],
             _ => &[side::RIGHT],
         };
@@ -875,6 +877,9 @@ fn camera_hands_are_drawn_on_the_timeline_of_their_frames() {
             send(base);
         }
         for (i, &s) in sides.iter().enumerate() {
+            if f == 10 && i == 1 {
+                continue;
+            }
             let mut m = base;
             m.side = s;
             m.valid = 1;
@@ -900,14 +905,14 @@ fn camera_hands_are_drawn_on_the_timeline_of_their_frames() {
             ch.message_encoding.as_str(),
             ch.messages
         ),
-        ("foxglove.ImageAnnotations", "json", 10)
+        ("foxglove.ImageAnnotations", "json", 11)
     );
     let hands = info
         .channels
         .iter()
         .find(|c| c.topic == hands_topic)
         .unwrap();
-    assert_eq!(hands.messages, 11, "every message on the JSON channel");
+    assert_eq!(hands.messages, 12, "every message on the JSON channel");
 
     let buf = std::fs::read(&path).unwrap();
     let mut topics = std::collections::HashMap::new();
@@ -945,7 +950,7 @@ fn camera_hands_are_drawn_on_the_timeline_of_their_frames() {
     })
     .unwrap();
     let schema = schema.expect("the annotation schema");
-    assert_eq!(images.len(), 10);
+    assert_eq!(images.len(), 11);
     for (f, (publish, d)) in drawings.iter().enumerate() {
         validate(&schema, d, "annotations").unwrap();
         let ts = &d["timestamp"];
