@@ -278,3 +278,73 @@ fn a_model_of_the_wrong_kind_is_refused_naming_both() {
         "{text}"
     );
 }
+
+/// Two hands: a frame next to its own mirror image shows the right hand on
+/// the left and a left hand (its mirror) on the right. With `max_hands = 2`
+/// both are found, of opposite handedness, each in its own half, and once
+/// both are tracked the palm detector stops running.
+#[test]
+fn two_hands_side_by_side_are_found_and_tracked_apart() {
+    let mut m = models("full");
+    let mut lm = HandLandmarker::new(Settings {
+        max_hands: 2,
+        ..Settings::default()
+    });
+    let mut out = FrameHands::default();
+    let mut wide = vec![0u8; 2 * W * H * 3];
+    let mut detector_runs = Vec::new();
+    for_each_frame(|i, px| {
+        if i >= 8 {
+            return;
+        }
+        for y in 0..H {
+            let row = &px[y * W * 3..(y + 1) * W * 3];
+            let dst = &mut wide[y * 2 * W * 3..(y + 1) * 2 * W * 3];
+            dst[..W * 3].copy_from_slice(row);
+            for x in 0..W {
+                let m = 2 * W - 1 - x;
+                dst[m * 3..m * 3 + 3].copy_from_slice(&row[x * 3..x * 3 + 3]);
+            }
+        }
+        lm.process(
+            &mut m,
+            &RgbView::new(&wide, 2 * W, H, 6 * W).unwrap(),
+            &mut out,
+        )
+        .unwrap();
+        assert_eq!(out.count, 2, "frame {i}: both hands");
+        let (a, b) = (out.hands[0], out.hands[1]);
+        assert_ne!(
+            a.geometric_left(),
+            b.geometric_left(),
+            "frame {i}: one right, one left hand"
+        );
+        for h in [a, b] {
+            // The unmirrored right hand sits in the left half, its mirror in the right half.
+            let in_left_half = h.image[0][0] < 0.5;
+            assert_eq!(
+                in_left_half,
+                !h.geometric_left(),
+                "frame {i}: wrist x {}",
+                h.image[0][0]
+            );
+        }
+        // The mirror's landmarks are the original's, reflected about the
+        // seam — to within what a learned model's lack of mirror symmetry
+        // gives (a few pixels on a hand about 400 px across).
+        let (r, l) = if a.geometric_left() { (b, a) } else { (a, b) };
+        for k in 0..21 {
+            let dx = (1.0 - l.image[k][0]) - r.image[k][0];
+            assert!(
+                dx.abs() * 2.0 * W as f64 <= 12.0,
+                "frame {i} landmark {k}: {dx}"
+            );
+        }
+        detector_runs.push(out.detector_ran);
+    });
+    assert!(detector_runs[0]);
+    assert!(
+        detector_runs[1..].iter().all(|r| !r),
+        "{detector_runs:?}: both tracked after the first frame"
+    );
+}
