@@ -239,3 +239,61 @@ fn a_folder_with_a_corrupt_image_skips_it_and_keeps_the_rest() {
     let t: Vec<f64> = got.iter().map(|f| f["t"].as_f64().unwrap()).collect();
     assert_eq!(t, [0.0, 0.2, 0.3]);
 }
+
+/// Was a defect: a portrait phone video (landscape frames with a 90°
+/// display rotation) was read with the stored size while FFmpeg decoded it
+/// upright — the same byte count, every frame garbled. Now the hand is found
+/// in every frame, in portrait coordinates.
+#[test]
+fn a_rotated_phone_video_is_read_upright() {
+    let dir = tempfile::tempdir().unwrap();
+    let rotated = dir.path().join("portrait.mp4");
+    let made = Command::new("ffmpeg")
+        .args(["-v", "error", "-i"])
+        .arg(video())
+        .args([
+            "-frames:v",
+            "6",
+            "-c",
+            "copy",
+            "-metadata:s:v:0",
+            "rotate=90",
+        ])
+        .arg(&rotated)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    let hands = dir.path().join("hands.jsonl");
+    let o = landmarks(&[
+        "--input".as_ref(),
+        rotated.as_os_str(),
+        "--output".as_ref(),
+        dir.path().join("lm.jsonl").as_os_str(),
+        "--hands".as_ref(),
+        hands.as_os_str(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let h = lines(&hands);
+    // (A stream copy ends on a packet boundary: 6 or a few more frames.)
+    let frames: Vec<u64> = h.iter().map(|l| l["frame"].as_u64().unwrap()).collect();
+    assert!(frames.len() >= 6, "{}", text(&o));
+    assert_eq!(
+        frames,
+        (0..frames.len() as u64).collect::<Vec<_>>(),
+        "a hand in every frame"
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&format!("{n} frames, {n} hands", n = frames.len())),
+        "{err}"
+    );
+    for line in &h {
+        for p in line["landmarks_px"].as_array().unwrap() {
+            let (x, y) = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap());
+            assert!(
+                (0.0..720.0).contains(&x) && (0.0..1280.0).contains(&y),
+                "({x}, {y})"
+            );
+        }
+    }
+}

@@ -105,8 +105,13 @@ pub fn probe(path: &Path) -> Result<VideoInfo, VideoError> {
     let ffprobe = tool("ffprobe", "TELEOPD_FFPROBE");
     let out = Command::new(&ffprobe)
         .args(["-v", "error", "-select_streams", "v:0"])
-        .args(["-show_entries", "stream=width,height,avg_frame_rate"])
-        .args(["-of", "csv=p=0"])
+        // The display rotation too: FFmpeg turns such frames upright when it
+        // decodes them (phones record portrait video as rotated landscape).
+        .args([
+            "-show_entries",
+            "stream=width,height,avg_frame_rate:stream_side_data=rotation",
+        ])
+        .args(["-of", "default=noprint_wrappers=1"])
         .arg(path)
         .stdin(Stdio::null())
         .output()
@@ -127,14 +132,26 @@ pub fn probe(path: &Path) -> Result<VideoInfo, VideoError> {
     parse_probe(path, text.trim())
 }
 
-fn parse_probe(path: &Path, line: &str) -> Result<VideoInfo, VideoError> {
+/// `key=value` lines of ffprobe (`width`, `height`, `avg_frame_rate`, and
+/// `rotation` when the stream has a display matrix). A rotation of ±90° or
+/// ±270° swaps the size: FFmpeg decodes such frames upright (its default
+/// autorotation), so the frames it writes are `height × width`.
+fn parse_probe(path: &Path, text: &str) -> Result<VideoInfo, VideoError> {
     let no_video = || VideoError::NoVideo {
         path: path.to_path_buf(),
-        found: line.to_string(),
+        found: text.lines().next().unwrap_or("").to_string(),
     };
-    let mut f = line.lines().next().ok_or_else(no_video)?.split(',');
-    let mut num = || f.next().and_then(|v| v.trim().parse::<u32>().ok());
-    let (width, height) = (num().ok_or_else(no_video)?, num().ok_or_else(no_video)?);
+    let value = |key: &str| {
+        text.lines()
+            .filter_map(|l| l.trim().split_once('='))
+            .find(|(k, _)| *k == key)
+            .map(|(_, v)| v.trim())
+    };
+    let num = |key: &str| value(key).and_then(|v| v.parse::<u32>().ok());
+    let (mut width, mut height) = (
+        num("width").ok_or_else(no_video)?,
+        num("height").ok_or_else(no_video)?,
+    );
     if width == 0 || height == 0 || width > MAX_SIDE || height > MAX_SIDE {
         return Err(VideoError::BadSize {
             path: path.to_path_buf(),
@@ -142,11 +159,16 @@ fn parse_probe(path: &Path, line: &str) -> Result<VideoInfo, VideoError> {
             height,
         });
     }
-    let fps = line
-        .split(',')
-        .nth(2)
+    let rotation = value("rotation")
+        .and_then(|r| r.parse::<f64>().ok())
+        .filter(|r| r.is_finite())
+        .unwrap_or(0.0);
+    if (rotation.round() as i64).rem_euclid(180) == 90 {
+        std::mem::swap(&mut width, &mut height);
+    }
+    let fps = value("avg_frame_rate")
         .and_then(|r| {
-            let (n, d) = r.trim().split_once('/')?;
+            let (n, d) = r.split_once('/')?;
             Some(n.parse::<f64>().ok()? / d.parse::<f64>().ok()?)
         })
         .filter(|r| r.is_finite() && *r > 0.0);
@@ -316,7 +338,7 @@ mod tests {
     #[test]
     fn probe_lines_are_parsed_or_named() {
         let p = Path::new("v.mp4");
-        let i = parse_probe(p, "64,48,30000/1001").unwrap();
+        let i = parse_probe(p, "width=64\nheight=48\navg_frame_rate=30000/1001").unwrap();
         assert_eq!(
             i.size,
             ImageSize {
@@ -325,10 +347,34 @@ mod tests {
             }
         );
         assert!((i.fps.unwrap() - 29.97).abs() < 0.01);
-        assert_eq!(parse_probe(p, "64,48,0/0").unwrap().fps, None);
+        assert_eq!(
+            parse_probe(p, "width=64\nheight=48\navg_frame_rate=0/0")
+                .unwrap()
+                .fps,
+            None
+        );
         let e = parse_probe(p, "").unwrap_err();
         assert!(e.to_string().starts_with("v.mp4: no video stream"), "{e}");
-        let e = parse_probe(p, "100000,48,30/1").unwrap_err();
+        let e = parse_probe(p, "width=100000\nheight=48\navg_frame_rate=30/1").unwrap_err();
         assert!(e.to_string().contains("outside 1..=8192"), "{e}");
+    }
+
+    /// Was a defect: a phone's portrait video (landscape frames with a 90°
+    /// display rotation) was read as landscape while FFmpeg wrote upright
+    /// portrait frames of the same byte count: every frame garbled, silently.
+    #[test]
+    fn a_rotated_stream_is_decoded_upright_with_its_size_swapped() {
+        let p = Path::new("v.mp4");
+        for (rotation, size) in [
+            ("90", (48, 64)),
+            ("-90", (48, 64)),
+            ("270", (48, 64)),
+            ("180", (64, 48)),
+            ("0", (64, 48)),
+        ] {
+            let text = format!("width=64\nheight=48\navg_frame_rate=30/1\nrotation={rotation}");
+            let i = parse_probe(p, &text).unwrap();
+            assert_eq!((i.size.width, i.size.height), size, "rotation {rotation}");
+        }
     }
 }
