@@ -8,8 +8,9 @@
 #     that header into the HandCommand (Header::forwarded keeps capture time),
 #     and the hands measure now − capture_time_ns on receipt: the hands' column
 #     is capture → hand command;
-#   * CPU of every stage process (and the camera's FFmpeg decoder) from
-#     /proc/<pid>/stat over CPU_SECONDS in the middle of the run.
+#   * CPU of every stage process from /proc/<pid>/stat over CPU_SECONDS in the
+#     middle of the run, and of a stage with its children (the camera's FFmpeg
+#     decoder, restarted on every loop: live children + reaped ones' cutime).
 # The status latency window is each stage's last 4096 samples; the default
 # 150 s run rolls it past start-up (model loading, the first detection) for the
 # hands (30 commands/s) — the report says whether it did.
@@ -33,14 +34,20 @@ echo "camera demo: $SECONDS_RUN s, model $MODEL, nproc $(nproc), load $(cut -d' 
 "$BIN" run --config "$WORK/config.toml" --duration "$SECONDS_RUN" --quiet > "$WORK/log" 2>&1 &
 DAEMON=$!
 
-ticks() { # utime + stime of a pid, in clock ticks (fields 14, 15 after the comm)
-    awk '{ sub(/^.*\) /, ""); print $12 + $13 }' "/proc/$1/stat" 2>/dev/null || echo 0
+ticks() { # utime + stime (+ cutime + cstime with "all") of a pid, in clock ticks
+    awk -v all="${2:-}" '{ sub(/^.*\) /, ""); print $12 + $13 + (all ? $14 + $15 : 0) }' \
+        "/proc/$1/stat" 2>/dev/null || echo 0
 }
-pids() { # "pid name" of every stage process and the camera's decoder
+tree_ticks() { # a stage and its children: FFmpeg restarts on every loop of the video, and a
+    # decoder that ended is in its parent's cutime/cstime once reaped
+    local t
+    t=$(ticks "$1" all)
+    for c in $(pgrep -P "$1"); do t=$(( t + $(ticks "$c" all) )); done
+    echo "$t"
+}
+pids() { # "pid name" of every stage process
     for p in $(pgrep -P "$DAEMON"); do
-        name=$(tr '\0' ' ' < "/proc/$p/cmdline" | sed -e 's|.*\.toml ||' -e 's| *$||' -e 's| |-|g')
-        echo "$p $name"
-        for c in $(pgrep -P "$p"); do echo "$c $(cat /proc/$c/comm)(of-$name)"; done
+        echo "$p $(tr '\0' ' ' < "/proc/$p/cmdline" | sed -e 's|.*\.toml ||' -e 's| *$||' -e 's| |-|g')"
     done
     echo "$DAEMON supervisor"
 }
@@ -50,7 +57,8 @@ sleep "$START"
 LOAD0=$(cut -d' ' -f1-3 /proc/loadavg)
 mapfile -t PROCS < <(pids)
 declare -A T0
-for line in "${PROCS[@]}"; do set -- $line; T0[$1]=$(ticks "$1"); done
+declare -A C0
+for line in "${PROCS[@]}"; do set -- $line; T0[$1]=$(ticks "$1"); C0[$1]=$(tree_ticks "$1"); done
 T_START=$(date +%s.%N)
 sleep "$CPU_S"
 T_END=$(date +%s.%N)
@@ -59,6 +67,10 @@ CPU_LINES=()
 for line in "${PROCS[@]}"; do
     set -- $line
     CPU_LINES+=("$2 $(ticks "$1") ${T0[$1]}")
+    own=$(ticks "$1"); tree=$(tree_ticks "$1")
+    if [[ $2 != supervisor ]] && (( tree - C0[$1] > own - T0[$1] + 1 )); then
+        CPU_LINES+=("$2+children $tree ${C0[$1]}")
+    fi
 done
 LOAD1=$(cut -d' ' -f1-3 /proc/loadavg)
 # Status just before the end (the daemon removes it when it stops).

@@ -74,6 +74,10 @@ struct Cli {
     /// Our side only.
     #[arg(long)]
     no_mediapipe: bool,
+    /// The folder of the four ONNX models (default: the checkout's models/mediapipe),
+    /// e.g. to time a differently converted model.
+    #[arg(long)]
+    models: Option<PathBuf>,
     /// The Python with mediapipe 0.10.21 (default: the checkout's .venv-mediapipe).
     #[arg(long)]
     python: Option<PathBuf>,
@@ -229,6 +233,9 @@ fn ms(s: &Stats) -> (f64, f64, f64) {
 }
 
 fn stats_json(v: &[u64]) -> Value {
+    if v.is_empty() {
+        return Value::Null;
+    }
     let s = Stats::of(v.to_vec());
     let (p50, p99, max) = ms(&s);
     json!({"median": round3(p50), "p99": round3(p99), "max": round3(max), "samples": s.samples})
@@ -533,7 +540,10 @@ fn main() -> Result<()> {
         execution: teleopd_hand_landmarker::Execution::Cpu,
     };
     let load = |m: &str| -> Result<OnnxHandModels> {
-        let dir = root.join("models/mediapipe");
+        let dir = cli
+            .models
+            .clone()
+            .unwrap_or_else(|| root.join("models/mediapipe"));
         OnnxHandModels::load(
             &runtime,
             &dir.join(format!("palm_detection_{m}.onnx")),
@@ -680,6 +690,7 @@ fn main() -> Result<()> {
     let report = json!({
         "rounds": cli.rounds,
         "warmup": cli.warmup,
+        "models": cli.models.as_ref().map_or("models/mediapipe".into(), |p| p.display().to_string()),
         "ort": {"intra_threads": cli.threads, "spinning": cli.spinning, "execution": "cpu",
                 "library": runtime.display().to_string()},
         "mediapipe": mp_version,
@@ -707,6 +718,7 @@ fn print_tables(r: &Value) {
         r["ort"]["spinning"],
         r["mediapipe"].as_str().unwrap_or("not run"),
     );
+    println!("models: {}", r["models"].as_str().unwrap_or(""));
     println!(
         "machine: nproc {}, {}; load average {} → {}",
         r["nproc"],
