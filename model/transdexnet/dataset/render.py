@@ -7,7 +7,6 @@ Cameras live in the spec's palm frame (x: towards the index finger side, y: the 
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,10 +16,12 @@ from . import shadow
 SIZE = 224
 N_VIEWS = 9
 FOVY_DEG = 45.0
-# The hand spans ~0.21 m from the wrist axis to the fingertips: 0.30 m at 45 deg shows 0.25 m, so
-# the hand fills ~85% of the height, about as much as the human crop (MediaPipe's ROI is 2x the palm).
-DISTANCE_M = 0.30
-LOOK_AT_PALM = (0.005, 0.0, 0.085)  # middle of the palm + fingers box, palm frame, metres
+# The hand spans ~0.22 m from the wrist to the finger pads: 0.36 m at 45 deg shows 0.30 m, so the
+# open hand fills ~75% of the height, about as much as the human crop (MediaPipe's ROI is 2x the
+# palm). Measured over the jittered rig: the tips of the rest pose and of poses drawn inside the
+# limits stay inside the image but for extreme thumb / hyperextension poses (up to ~11 px out).
+DISTANCE_M = 0.36
+LOOK_AT_PALM = (0.005, 0.0, 0.09)  # middle of the palm + fingers box, palm frame, metres
 RING_STEP_DEG = 40.0  # 9 x 40 deg: a full ring around the hand's long axis, from the palm side
 TILT_DEG = 15.0  # alternate views tilted towards the fingertips (+) and the wrist (-)
 # Jitter: a few degrees and centimetres, so that the nine views stay the documented rig.
@@ -124,7 +125,6 @@ class Renderer:
     """Renders the nine views of one label. One MuJoCo GL context per instance (not thread-safe)."""
 
     def __init__(self, assets=None, size: int = SIZE):
-        os.environ.setdefault("MUJOCO_GL", "egl")
         import mujoco
 
         self.mj = mujoco
@@ -154,15 +154,37 @@ class Renderer:
         shadow.set_joints(self.model, self.data, joints)
         self.mj.mj_kinematics(self.model, self.data)
 
+    def _place_camera(self, view: View) -> np.ndarray:
+        m = self.model
+        r, p = self.palm_pose()
+        m.cam_pos[self.cam] = p + r @ view.pos
+        m.cam_quat[self.cam] = _quat(r @ view.rot)
+        m.cam_fovy[self.cam] = view.fovy_deg
+        self.mj.mj_camlight(m, self.data)
+        return r
+
+    def segment(self, view: View, sites: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """MuJoCo's segmentation of the current pose from `view`: (object id, object type) per
+        pixel, -1 for the background. ``sites=True`` draws only the sites of group 3 (the
+        fingertip sites) instead of the hand's geoms."""
+        self._place_camera(view)
+        option = self.option
+        if sites:
+            option = self.mj.MjvOption()
+            option.geomgroup[:] = 0
+            option.sitegroup[:] = [0, 0, 0, 1, 0, 0]
+        self.gl.update_scene(self.data, camera=self.cam, scene_option=option)
+        self.gl.enable_segmentation_rendering()
+        seg = self.gl.render().copy()
+        self.gl.disable_segmentation_rendering()
+        return seg[..., 0], seg[..., 1]
+
     def render_view(self, view: View, rng: np.random.Generator | None, segmentation=False):
         """The current pose from `view`; with `rng`, random lighting and background (composited
         through the segmentation mask). Returns u8 [size, size, 3] (or the hand mask with
         ``segmentation=True``)."""
         m, d = self.model, self.data
-        r, p = self.palm_pose()
-        m.cam_pos[self.cam] = p + r @ view.pos
-        m.cam_quat[self.cam] = _quat(r @ view.rot)
-        m.cam_fovy[self.cam] = view.fovy_deg
+        r = self._place_camera(view)
         if rng is not None:
             m.vis.headlight.ambient[:] = rng.uniform(0.1, 0.4)
             m.vis.headlight.diffuse[:] = rng.uniform(0.2, 0.6)
