@@ -73,8 +73,10 @@ pub struct RecorderOptions {
     /// as they are (`foxglove.RawImage`).
     pub frame_encoding: FrameEncoding,
     /// [`crate::run_recorder`]: frames that may wait for the writer; beyond
-    /// that the newest are dropped and counted. 8 is a quarter second of a
-    /// 30 fps camera, 22 MB at 720p RGB.
+    /// that the newest are dropped and counted. 24 is 0.8 s of a 30 fps
+    /// camera (66 MB at 720p RGB, 150 MB at 1080p): the writer runs at nice
+    /// 10, and a busy machine starves it for bursts of that order (8 frames
+    /// overflowed under a load of 3–5 on 2 cores).
     pub queue_frames: usize,
 }
 
@@ -127,7 +129,7 @@ impl Default for RecorderOptions {
             max_total_bytes: None,
             frame_services: Vec::new(),
             frame_encoding: FrameEncoding::default(),
-            queue_frames: 8,
+            queue_frames: 24,
         }
     }
 }

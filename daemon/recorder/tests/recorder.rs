@@ -388,13 +388,15 @@ fn rotation_by_size_and_duration() {
 
     let dir = tempfile::tempdir().unwrap();
     let opts = RecorderOptions {
-        rotate_duration: Some(Duration::from_millis(10)),
+        // Long enough that a loaded machine cannot pass it between creating
+        // the file and the first record (10 ms did, once: three files).
+        rotate_duration: Some(Duration::from_millis(400)),
         ..options()
     };
     let mut rec = Recorder::create(dir.path(), &services(), opts).unwrap();
     rec.record(5, &message::<StageStatus>(&mut rng, 1, 0, 0))
         .unwrap();
-    std::thread::sleep(Duration::from_millis(15));
+    std::thread::sleep(Duration::from_millis(450));
     rec.tick().unwrap();
     rec.record(5, &message::<StageStatus>(&mut rng, 1, 1, 0))
         .unwrap();
