@@ -11,9 +11,10 @@ model/tests/test_dataset_shadow.py:
 - Its distal coupling is the fixed tendon T_<F>J1c (0.00705·J0 − 0.00805·J1 ≈ 0, i.e. J0 ≈ 1.14·J1,
   only enforced by simulation); ours is J1 ≤ J2 (same pair). We set qpos directly from our labels, so
   the image shows exactly our J1/J2, never its tendon's.
-- Its ranges match ours except THJ2 (±0.524 there, ±0.698 here) and THJ1 (its −1.571..0 is our
-  0..1.571 with our −0.262..0 beyond it). qpos is set without clamping (kinematics only), so every
-  label in our limits is drawn as it is.
+- Its ranges match ours except the MCP joints (our J3: its stop at 0, ours 15 deg into
+  hyperextension), THJ2 (±0.524 there, ±0.698 here) and THJ1 (its −1.571..0 is our 0..1.571, ours
+  reaches −0.262). qpos is set without clamping (kinematics only), so every label inside our limits
+  is drawn as it is.
 - Its palm frame is ours (the spec's ``palm`` link): knuckle origins agree to the millimetre, except
   the little finger's metacarpal (its LFJ4 axis passes through (−0.017, 0, 0.044), ours (LFJ5) through
   (−0.033, 0, 0.0207); the LF knuckle ends up 1.6 mm apart at rest).
