@@ -97,12 +97,49 @@ def patch_tflite2onnx():
     activation.Activation.parse = parse
 
 
+def split_prelu(model):
+    """PRelu(x, a) -> Relu(x) + Min(x, 0) * a: the same value bit for bit (x + 0
+    for x >= 0, 0 + a*x below), but ONNX Runtime's CPU provider runs PRelu
+    slowly and reorders the layout around each one; measured on the palm
+    detectors, 16.1 -> 11.8 ms (lite) and 19.5 -> 13.7 ms (full) per run
+    (docs/BENCHMARKS.md). The landmark models have no PRelu."""
+    import onnx
+    from onnx import helper, numpy_helper
+    import numpy as np
+
+    graph = model.graph
+    if not any(n.op_type == "PRelu" for n in graph.node):
+        return
+    zero = "teleopd_prelu_zero"
+    graph.initializer.append(numpy_helper.from_array(np.zeros((), np.float32), zero))
+    nodes = []
+    for i, n in enumerate(graph.node):
+        if n.op_type != "PRelu":
+            nodes.append(n)
+            continue
+        x, a = n.input
+        (y,) = n.output
+        base = n.name or f"prelu_{i}"
+        pos, neg, scaled = f"{base}_pos", f"{base}_neg", f"{base}_scaled"
+        nodes += [
+            helper.make_node("Relu", [x], [pos], name=pos),
+            helper.make_node("Min", [x, zero], [neg], name=neg),
+            helper.make_node("Mul", [neg, a], [scaled], name=scaled),
+            helper.make_node("Add", [pos, scaled], [y], name=base),
+        ]
+    del graph.node[:]
+    graph.node.extend(nodes)
+    onnx.checker.check_model(model)
+
+
 def canonical_onnx(path):
     """tflite2onnx emits initializers and value_info in set-iteration order, which
-    changes from run to run; sorted by name, the same input gives the same bytes."""
+    changes from run to run; sorted by name, the same input gives the same bytes.
+    PRelu nodes are split first (split_prelu)."""
     import onnx
 
     model = onnx.load(path)
+    split_prelu(model)
     for field in (model.graph.initializer, model.graph.value_info):
         items = sorted(field, key=lambda t: t.name)
         del field[:]
@@ -155,8 +192,9 @@ Changes (Apache-2.0 section 4(b)): each .tflite model was converted to ONNX
 (opset 11) with tflite2onnx {tflite2onnx.__version__} and onnx {onnx.__version__}, patched so that
 the palm detectors' fp16 PReLU slopes convert. In the conversion the fp16
 weights became fp32, the input layout became NCHW (1x3xHxW, RGB in [0,1])
-instead of NHWC, and the graph's initializers and value_info were sorted by
-name so that the bytes are reproducible. The networks and their weights are
+instead of NHWC, each PRelu node was split into Relu(x) + Min(x, 0) * slope
+(the same values, faster on ONNX Runtime), and the graph's initializers and
+value_info were sorted by name so that the bytes are reproducible. The networks and their weights are
 otherwise those of the original models; their outputs agree with the tflite
 models to float rounding.
 
