@@ -1,0 +1,64 @@
+import json
+
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from transdexnet.export import ATOL, INPUT, OUTPUT, ExportError, load_checkpoint, ort_session, verify
+from transdexnet.model import InferenceBranch
+from transdexnet.spec import load_joint_table
+
+
+def test_export_matches_pytorch_at_batch_1_and_3(exported, trained_run):
+    path, report = exported
+    run, _ = trained_run
+    net, _ = load_checkpoint(run / "ckpt.pt")
+    sess = ort_session(path)
+    (inp,), (out,) = sess.get_inputs(), sess.get_outputs()
+    assert (inp.name, inp.type, out.name, out.type) == (INPUT, "tensor(float)", OUTPUT, "tensor(float)")
+    assert isinstance(inp.shape[0], str) and inp.shape[1:] == [3, 224, 224]  # dynamic batch
+    assert out.shape[1] == 22
+    rng = np.random.default_rng(11)
+    for batch in (1, 3):
+        x = rng.random((batch, 3, 224, 224), dtype=np.float32)
+        got = sess.run([OUTPUT], {INPUT: x})[0]
+        with torch.no_grad():
+            want = InferenceBranch(net)(torch.from_numpy(x)).numpy()
+        assert got.shape == (batch, 22)
+        assert np.abs(got - want).max() <= ATOL
+    assert set(report["max_abs_diff_vs_torch"]) == {"random_b1", "random_b3", "dataset"}
+    assert max(report["max_abs_diff_vs_torch"].values()) <= ATOL
+
+
+def test_export_metadata(exported):
+    path, _ = exported
+    meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert meta["transdexnet.joint_names"].split(",") == list(load_joint_table().names)
+    assert meta["transdexnet.units"] == "rad"
+    assert meta["transdexnet.input_domain"] == "human"
+    assert "[0,1]" in meta["transdexnet.input"] and "u8/255" in meta["transdexnet.input"]
+    assert json.loads(meta["transdexnet.config"])["name"] == "tiny"
+    assert meta["transdexnet.version"] and len(meta["transdexnet.weights_sha256_16"]) == 16
+    assert (path.with_suffix(".export.json")).is_file()
+
+
+def test_int8_error_is_measured(exported):
+    path, report = exported
+    q = report["int8"]
+    assert q["bytes"] < path.stat().st_size
+    errs = q["error_vs_fp32"]
+    # Quantisation changes the output (the error is real, not zero) and stays bounded on this small net.
+    assert 0 < errs["dataset_mean_abs_rad"] < 0.2
+    sess = ort_session(q["model"])
+    assert sess.run([OUTPUT], {INPUT: np.zeros((2, 3, 224, 224), np.float32)})[0].shape == (2, 22)
+
+
+def test_verify_refuses_a_model_that_differs(exported, trained_run):
+    path, _ = exported
+    run, _ = trained_run
+    net, _ = load_checkpoint(run / "ckpt.pt")
+    with torch.no_grad():
+        net.head.fc.bias += 0.01  # PyTorch side moved: the ONNX file no longer matches
+    with pytest.raises(ExportError, match="differs from PyTorch"):
+        verify(net, path, {"x": np.zeros((1, 3, 224, 224), np.float32)})
