@@ -143,3 +143,56 @@ def test_build_end_to_end_and_deterministic(teleopd, tmp_path):
     k, i = frames_c[int(za["frame"][0])]
     assert np.array_equal(za["joints"][0], zc_all[k]["joints"][i])
     assert not np.array_equal(za["robot"][0], zc_all[k]["robot"][i])
+
+
+def write_jpeg(path: Path, rgb: np.ndarray) -> None:
+    import subprocess
+
+    h, w = rgb.shape[:2]
+    subprocess.run(
+        ["ffmpeg", "-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-i", "-",
+         "-q:v", "2", str(path)],
+        input=rgb.tobytes(), check=True,
+    )
+
+
+def test_freihand_layout_goes_the_same_path(teleopd, tmp_path):
+    """A FreiHAND-shaped folder (2 poses x 2 backgrounds, made from the shipped video: its landmarks
+    as training_xyz.json, its crops as training_rgb/*.jpg): every version of a pose is one source
+    with one label, and pose 0's label is the video's first-frame solution (both solved from the
+    solver's own start)."""
+    labels = human.label_input(teleopd, VIDEO, tmp_path / "video", 2)
+    lm = [json.loads(x) for x in (tmp_path / "video" / "lm.jsonl").read_text().splitlines()]
+    root = tmp_path / "FreiHAND_pub_v2"
+    (root / "training_rgb").mkdir(parents=True)
+    (root / "training_xyz.json").write_text(json.dumps([lm[0]["points"], lm[1]["points"]]))
+    crops = {f: human.rotated_crop(img, labels[f].crop_px) for f, img in human.frames(VIDEO, {0, 1})}
+    for k in range(4):
+        write_jpeg(root / "training_rgb" / f"{k:08d}.jpg", crops[k % 2])
+    meta = build.build([root], tmp_path / "out", seed=1, teleopd=str(teleopd), progress=False)
+    assert meta["input_kinds"] == ["freihand"]
+    assert sum(meta["counts"].values()) == 4
+    rows = {}
+    for p in (tmp_path / "out").glob("*/shard-*.npz"):
+        z = np.load(p)
+        assert z["human"].shape[1:] == (224, 224, 3)
+        for i, f in enumerate(z["frame"]):
+            rows[int(f)] = (p.parent.name, str(z["source"][i]), z["joints"][i])
+    assert sorted(rows) == [0, 1, 2, 3]
+    for k in (0, 1):
+        assert rows[k][0] == rows[k + 2][0] and rows[k][1] == rows[k + 2][1] == f"FreiHAND_pub_v2:{k:08d}"
+        assert np.array_equal(rows[k][2], rows[k + 2][2])
+    spec = kinematics.load_spec()
+    first = np.array([labels[0].joints_raw[n] for n in spec.label_names], np.float32)
+    assert np.abs(rows[0][2] - first).max() < 1e-6
+
+
+def test_a_freihand_folder_with_missing_images_is_refused(teleopd, tmp_path):
+    from transdexnet.dataset import freihand
+
+    root = tmp_path / "fh"
+    (root / "training_rgb").mkdir(parents=True)
+    (root / "training_xyz.json").write_text(json.dumps([[[0.0, 0.0, 0.5]] * 21] * 2))
+    write_jpeg(root / "training_rgb" / "00000000.jpg", np.zeros((224, 224, 3), np.uint8))
+    with pytest.raises(human.HumanSideError, match="not a multiple of 2 poses"):
+        freihand.label_layout(teleopd, root, tmp_path / "w", None)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import BUILDER_VERSION, human, kinematics, render
+from . import BUILDER_VERSION, freihand, human, kinematics, render
 
 SPLITS = ("train", "val", "test")
 
@@ -30,7 +30,11 @@ class BuildError(RuntimeError):
 class Sample:
     input_index: int
     source: str
-    label: human.Label
+    frame: int
+    joints: dict[str, float]
+    residual_mm: float
+    crop_px: tuple | None  # the rotated crop of a video / folder frame; None: the image is the crop
+    image: Path | None = None  # FreiHAND: the image file
 
 
 def stable_u32(text: str) -> int:
@@ -181,9 +185,13 @@ def build(
     test: float = 0.1,
     assets: str | None = None,
     progress: bool = True,
+    labels: str = "filtered",
+    freihand_set: str = "training",
 ) -> dict:
     from tqdm import tqdm
 
+    if labels not in ("filtered", "raw"):
+        raise BuildError(f"labels must be filtered or raw, not {labels!r}")
     spec = kinematics.load_spec()
     binary = human.find_teleopd(teleopd)
     for p in inputs:
@@ -192,10 +200,22 @@ def build(
     bases = source_ids(inputs)
     t0 = time.perf_counter()
     samples: list[Sample] = []
+    kinds = []
     with tempfile.TemporaryDirectory(prefix="transdexdata-") as tmp:
         for i, p in enumerate(inputs):
-            labels = human.label_input(binary, p, Path(tmp) / str(i), max_frames)
-            samples += [Sample(i, clip_source(bases[i], lab.t, clip_seconds), lab) for lab in labels]
+            work = Path(tmp) / str(i)
+            if p.is_dir() and freihand.is_layout(p):
+                kinds.append("freihand")
+                for f in freihand.label_layout(binary, p, work, max_frames, freihand_set):
+                    # Each image is its own pose: the per-frame solution, never a filter across images.
+                    src = f"{bases[i]}:{f.pose:08d}"
+                    samples.append(Sample(i, src, f.index, f.joints_raw, f.residual_mm, None, f.image))
+                continue
+            kinds.append("video" if p.is_file() else "folder")
+            for lab in human.label_input(binary, p, work, max_frames):
+                q = lab.joints if labels == "filtered" else lab.joints_raw
+                src = clip_source(bases[i], lab.t, clip_seconds)
+                samples.append(Sample(i, src, lab.frame, q, lab.residual_mm, lab.crop_px))
     t_label = time.perf_counter() - t0
     if not samples:
         raise BuildError("no right hand found in any input")
@@ -208,21 +228,32 @@ def build(
     bar = tqdm(total=len(samples), desc="samples", unit="frame", disable=not progress, file=sys.stderr)
     try:
         for i, p in enumerate(inputs):
-            mine = {s.label.frame: s for s in samples if s.input_index == i}
-            for frame, image in human.frames(p, set(mine)):
+            mine = {s.frame: s for s in samples if s.input_index == i}
+            if kinds[i] == "freihand":
+                decoded = ((f, human.decode_image(mine[f].image)) for f in sorted(mine))
+            else:
+                decoded = human.frames(p, set(mine))
+            for frame, image in decoded:
                 s = mine[frame]
                 where = f"{s.source} frame {frame}"
-                q = label_vector(spec, s.label.joints, where)
+                q = label_vector(spec, s.joints, where)
                 rng = np.random.default_rng([seed, stable_u32(s.source), frame])
                 views = renderer.render_views(dict(zip(spec.label_names, q)), rng)
+                if s.crop_px is not None:
+                    crop = human.rotated_crop(image, s.crop_px)
+                elif image.shape[:2] == (human.CROP, human.CROP):
+                    crop = image
+                else:  # the whole image, resampled
+                    h, w = image.shape[:2]
+                    crop = human.rotated_crop(image, (w / 2, h / 2, w, h, 0.0))
                 writers[split_of[s.source]].add(
                     {
-                        "human": human.rotated_crop(image, s.label.crop_px),
+                        "human": crop,
                         "robot": views,
                         "joints": q,
                         "source": s.source,
                         "frame": frame,
-                        "residual_mm": s.label.residual_mm,
+                        "residual_mm": s.residual_mm,
                     }
                 )
                 bar.update(1)
@@ -238,13 +269,16 @@ def build(
         "joint_names": list(spec.label_names),
         "joint_limits": spec.label_limits.tolist(),
         "joint_units": "rad",
-        "labels": "joints = teleopd retarget --hand shadow_right --mode position (wrist fixed), "
-        "the filtered command",
+        "labels": f"teleopd retarget --hand shadow_right --mode position (wrist fixed): "
+        f"{'joints (the filtered command)' if labels == 'filtered' else 'joints_raw (per frame)'} "
+        "for videos and folders, joints_raw for FreiHAND images",
+        "input_kinds": kinds,
         "splits": splits,
         "counts": {name: w.count for name, w in writers.items()},
         "shards": {name: w.shards for name, w in writers.items()},
         "inputs": [{"source": b, "file": p.name} for b, p in zip(bases, inputs)],
         "max_frames": max_frames,
+        "label_source": labels,
         "clip_seconds": clip_seconds,
         "cameras": camera_meta(),
         "human_crop": "224x224 rotated crop_px of teleopd landmarks --hands, bilinear, edges replicated",
@@ -258,7 +292,8 @@ def build(
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m transdexnet.dataset.build", description=__doc__)
     ap.add_argument("--input", action="append", required=True, type=Path,
-                    help="a video or a folder of PNG/JPEG frames; one source each (repeatable)")
+                    help="a video, a folder of PNG/JPEG frames (one source each) or a FreiHAND "
+                    "folder (one source per pose); repeatable")
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--max-frames", type=int, help="frames read from each input (from the start)")
     ap.add_argument("--seed", type=int, default=0)
@@ -269,11 +304,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--val", type=float, default=0.1, help="fraction of sources for validation")
     ap.add_argument("--test", type=float, default=0.1, help="fraction of sources for test")
     ap.add_argument("--shadow-assets", help="gymnasium-robotics envs/assets folder (default: the wheel's)")
+    ap.add_argument("--labels", choices=("filtered", "raw"), default="filtered",
+                    help="videos / folders: retarget's filtered command (joints) or its per-frame "
+                    "solution (joints_raw); docs/DATASET.md")
+    ap.add_argument("--freihand-set", choices=("training", "evaluation"), default="training",
+                    help="which set of a FreiHAND folder given as --input")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:
         meta = build(a.input, a.out, a.max_frames, a.seed, a.teleopd, a.shard_size, a.clip_seconds,
-                     a.val, a.test, a.shadow_assets, not a.no_progress)
+                     a.val, a.test, a.shadow_assets, not a.no_progress, a.labels, a.freihand_set)
     except (BuildError, human.HumanSideError, kinematics.SpecError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -52,6 +52,7 @@ class Label:
     t: float
     crop_px: tuple[float, float, float, float, float]  # cx, cy, w, h (px), rotation (rad)
     joints: dict[str, float]  # the filtered command (radians, all spec joints)
+    joints_raw: dict[str, float]  # the solver's own result for this frame alone
     residual_mm: float
 
 
@@ -77,12 +78,7 @@ def label_input(teleopd: Path, src: Path, work: Path, max_frames: int | None) ->
     right.write_text("".join(json.dumps(lm_lines[i]) + "\n" for i in keep))
     if not keep:
         return []
-    _run(
-        [str(teleopd), "retarget", "--hand", "shadow_right", "--mode", "position",
-         "--input", str(right), "--output", str(joints)],
-        "teleopd retarget",
-    )
-    out_lines = [json.loads(x) for x in joints.read_text().splitlines() if x.strip()]
+    out_lines = retarget(teleopd, right, joints)
     if len(out_lines) != len(keep):
         raise HumanSideError(f"{src}: retarget wrote {len(out_lines)} lines for {len(keep)} hands")
     labels, seen = [], set()
@@ -94,9 +90,21 @@ def label_input(teleopd: Path, src: Path, work: Path, max_frames: int | None) ->
             continue
         seen.add(h["frame"])
         labels.append(
-            Label(int(h["frame"]), float(h["t"]), tuple(h["crop_px"]), j["joints"], float(j["residual_mm"]))
+            Label(int(h["frame"]), float(h["t"]), tuple(h["crop_px"]), j["joints"], j["joints_raw"],
+                  float(j["residual_mm"]))
         )
     return labels
+
+
+def retarget(teleopd: Path, landmarks: Path, joints: Path) -> list[dict]:
+    """`teleopd retarget --hand shadow_right --mode position` (eq. 9 with the eq. 10 collision term,
+    wrist fixed): one output line per input line."""
+    _run(
+        [str(teleopd), "retarget", "--hand", "shadow_right", "--mode", "position",
+         "--input", str(landmarks), "--output", str(joints)],
+        "teleopd retarget",
+    )
+    return [json.loads(x) for x in joints.read_text().splitlines() if x.strip()]
 
 
 def probe_size(path: Path) -> tuple[int, int]:
@@ -119,7 +127,7 @@ def frames(src: Path, wanted: set[int]):
         files = sorted(p for p in src.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
         for i, f in enumerate(files):
             if i in wanted:
-                yield i, _decode_one(f)
+                yield i, decode_image(f)
         return
     w, h = probe_size(src)
     last = max(wanted) if wanted else -1
@@ -141,7 +149,8 @@ def frames(src: Path, wanted: set[int]):
         proc.wait()
 
 
-def _decode_one(path: Path) -> np.ndarray:
+def decode_image(path: Path) -> np.ndarray:
+    """One image file -> u8 [H, W, 3] RGB through FFmpeg (PNG, JPEG)."""
     w, h = probe_size(path)
     r = subprocess.run(
         ["ffmpeg", "-nostdin", "-v", "error", "-i", str(path), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"],
