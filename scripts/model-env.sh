@@ -18,7 +18,10 @@ export UV_LINK_MODE=hardlink
 fail() { echo "model-env.sh: $*" >&2; exit 1; }
 
 stamp=$venv/.model-env.sha
-want=$( { echo "uv $UV_VERSION"; sha256sum model/requirements.txt model/pyproject.toml scripts/model-env.sh; } | sha256sum | cut -d' ' -f1)
+# model/requirements-dataset.txt: the dataset builder's packages (MuJoCo, the Shadow MJCF), when present.
+reqs=(model/requirements.txt)
+[ -f model/requirements-dataset.txt ] && reqs+=(model/requirements-dataset.txt)
+want=$( { echo "uv $UV_VERSION"; sha256sum "${reqs[@]}" model/pyproject.toml scripts/model-env.sh; } | sha256sum | cut -d' ' -f1)
 if [ -x $venv/bin/python ] && [ "$(cat "$stamp" 2>/dev/null)" = "$want" ]; then
   exit 0
 fi
@@ -36,9 +39,10 @@ rm -f "$stamp"
 if [ ! -x $venv/bin/python ]; then
   "$uv" venv --quiet --python "$(command -v python3)" $venv || fail "uv venv $venv failed"
 fi
-echo "model-env.sh: installing model/requirements.txt into $venv (first run downloads about 2.5 GB)"
-"$uv" pip install --quiet --python $venv/bin/python --no-deps -r model/requirements.txt \
-  || fail "uv pip install -r model/requirements.txt failed"
+echo "model-env.sh: installing ${reqs[*]} into $venv (first run downloads about 2.5 GB)"
+for r in "${reqs[@]}"; do
+  "$uv" pip install --quiet --python $venv/bin/python --no-deps -r "$r" || fail "uv pip install --no-deps -r $r failed"
+done
 "$uv" pip install --quiet --python $venv/bin/python --no-deps --no-build-isolation -e model \
   || fail "installing model/ (transdexnet) editable failed"
 $venv/bin/python -c "import torch, onnx, onnxscript, onnxruntime, transdexnet" \

@@ -46,6 +46,7 @@ def parse_args(argv=None):
     p.add_argument("--max-steps", type=int, help="stop after this many optimiser steps in total")
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
+    p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes (decode shards in parallel)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/ckpt.pt")
     p.add_argument("--no-progress", action="store_true")
     return p.parse_args(argv)
@@ -129,7 +130,8 @@ def train(args) -> dict:
     train_set = ShardDataset(args.data, "train", joints, load_robot=cfg.has_robot)
     val_set = ShardDataset(args.data, "val", joints, load_robot=not cfg.has_human)
     sampler = ShardSampler(train_set, args.seed)
-    loader = DataLoader(train_set, batch_size=args.batch_size, sampler=sampler, drop_last=False)
+    loader = DataLoader(train_set, batch_size=args.batch_size, sampler=sampler, drop_last=False,
+                        num_workers=args.workers, pin_memory=device.type == "cuda")
     val_loader = DataLoader(val_set, batch_size=args.batch_size)
     view_gen = torch.Generator().manual_seed(args.seed + 1)
 
