@@ -9,6 +9,7 @@ step() { printf '\n== %s ==\n' "$*"; }
 
 step "Python environment (.venv)"
 scripts/python-env.sh
+scripts/model-env.sh     # .venv-model: PyTorch + ONNX for model/ (docs/TRANSDEXNET.md)
 scripts/system-deps.sh   # Debian packages of the service sandbox tests (docs/SERVICE.md)
 scripts/vivid-vm/run.sh  # V4L2 against the vivid driver in a VM: opt-in, TELEOPD_VIVID=1 (docs/CAMERA.md)
 
@@ -25,3 +26,6 @@ if compgen -G "clients/**/test_*.py" >/dev/null || find clients -name 'test_*.py
   step "pytest (clients)"
   .venv/bin/python -m pytest -q clients
 fi
+
+step "pytest (model)"
+.venv-model/bin/python -m pytest -q model/tests
