@@ -144,47 +144,81 @@ pub fn warp_into(
             Border::Replicate => image.pixel(x.clamp(0, iw - 1), y.clamp(0, ih - 1)),
         }
     };
+    let (r_plane, rest) = out.split_at_mut(plane);
+    let (g_plane, b_plane) = rest.split_at_mut(plane);
+    let px = image.pixels;
+    let stride = image.stride;
     for v in 0..side {
+        let (vx, vy) = (dv[0] * v as f64, dv[1] * v as f64);
         for u in 0..side {
-            let sx = o[0] + du[0] * u as f64 + dv[0] * v as f64;
-            let sy = o[1] + du[1] * u as f64 + dv[1] * v as f64;
-            let fx = (sx * SUBPIXEL).round_ties_even() as i64;
-            let fy = (sy * SUBPIXEL).round_ties_even() as i64;
+            let sx = o[0] + du[0] * u as f64 + vx;
+            let sy = o[1] + du[1] * u as f64 + vy;
+            let fx = round_half_even(sx * SUBPIXEL) as i64;
+            let fy = round_half_even(sy * SUBPIXEL) as i64;
             let (x0, y0) = (fx >> 5, fy >> 5);
-            let (ax, ay) = (fx & 31, fy & 31);
-            // Weights ×32768: (32 − ax)(32 − ay)·32 …, exact in integers.
-            let w00 = (32 - ax) * (32 - ay) * 32;
-            let w01 = ax * (32 - ay) * 32;
-            let w10 = (32 - ax) * ay * 32;
-            let w11 = ax * ay * 32;
-            let inside = x0 >= 0 && y0 >= 0 && x0 + 1 < iw && y0 + 1 < ih;
-            let (p00, p01, p10, p11) = if inside {
-                (
-                    image.pixel(x0, y0),
-                    image.pixel(x0 + 1, y0),
-                    image.pixel(x0, y0 + 1),
-                    image.pixel(x0 + 1, y0 + 1),
-                )
+            let (ax, ay) = ((fx & 31) as i32, (fy & 31) as i32);
+            // OpenCV's weights are these ×32 (15 bits in all): exact in
+            // integers, so (Σ p·w·32 + 2^14) >> 15 = (Σ p·w + 2^9) >> 10.
+            let w00 = (32 - ax) * (32 - ay);
+            let w01 = ax * (32 - ay);
+            let w10 = (32 - ax) * ay;
+            let w11 = ax * ay;
+            let i = v * side + u;
+            let mut mix = |p00: &[u8], p01: &[u8], p10: &[u8], p11: &[u8]| {
+                for (c, dst) in [&mut r_plane[i], &mut g_plane[i], &mut b_plane[i]]
+                    .into_iter()
+                    .enumerate()
+                {
+                    let acc = i32::from(p00[c]) * w00
+                        + i32::from(p01[c]) * w01
+                        + i32::from(p10[c]) * w10
+                        + i32::from(p11[c]) * w11;
+                    *dst = UNIT[((acc + (1 << (COEF_BITS - 6))) >> (COEF_BITS - 5)) as usize];
+                }
+            };
+            if x0 >= 0 && y0 >= 0 && x0 + 1 < iw && y0 + 1 < ih {
+                let top = y0 as usize * stride + 3 * x0 as usize;
+                let bottom = top + stride;
+                let (t, b) = (&px[top..top + 6], &px[bottom..bottom + 6]);
+                mix(&t[..3], &t[3..], &b[..3], &b[3..]);
             } else {
-                (
+                let (p00, p01, p10, p11) = (
                     fetch(x0, y0),
                     fetch(x0 + 1, y0),
                     fetch(x0, y0 + 1),
                     fetch(x0 + 1, y0 + 1),
-                )
-            };
-            let i = v * side + u;
-            for c in 0..3 {
-                let acc = i64::from(p00[c]) * w00
-                    + i64::from(p01[c]) * w01
-                    + i64::from(p10[c]) * w10
-                    + i64::from(p11[c]) * w11;
-                let value = ((acc + (1 << (COEF_BITS - 1))) >> COEF_BITS).clamp(0, 255);
-                out[c * plane + i] = value as f32 / 255.0;
+                );
+                mix(&p00, &p01, &p10, &p11);
             }
         }
     }
 }
+
+/// Rounds to the nearest integer, ties to even (OpenCV's `cvRound`), as
+/// `f64::round_ties_even` does — but that is a library call on baseline
+/// x86-64 (no SSE4.1 `roundsd`), half the crop's time. Adding and taking
+/// away 1.5 · 2^52 makes the FPU round (nearest, ties to even) exactly the
+/// same way for any |x| < 2^51.
+#[inline(always)]
+fn round_half_even(x: f64) -> f64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    if x.abs() < 2_251_799_813_685_248.0 {
+        (x + MAGIC) - MAGIC
+    } else {
+        x.round_ties_even()
+    }
+}
+
+/// `UNIT[v] = v / 255`: the model input of a grey level.
+static UNIT: [f32; 256] = {
+    let mut t = [0.0f32; 256];
+    let mut v = 0;
+    while v < 256 {
+        t[v] = v as f32 / 255.0;
+        v += 1;
+    }
+    t
+};
 
 /// The palm detector's input: the whole frame letterboxed into a square
 /// (zeros above and below, or left and right) and resampled to `side`.
@@ -202,4 +236,9 @@ pub fn letterbox_into(image: &RgbView<'_>, side: usize, out: &mut [f32]) -> [f64
     };
     warp_into(image, rect, side, Border::Zero, out);
     [(1.0 - w / square) / 2.0, (1.0 - h / square) / 2.0]
+}
+
+#[cfg(test)]
+pub(crate) fn round_half_even_for_tests(x: f64) -> f64 {
+    round_half_even(x)
 }

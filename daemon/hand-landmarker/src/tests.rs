@@ -471,3 +471,27 @@ fn non_finite_model_output_is_counted_and_never_published() {
     lm.process(&mut models, &img, &mut out).unwrap();
     assert_eq!((out.count, out.non_finite), (0, 1));
 }
+
+#[test]
+fn rounding_is_half_to_even_like_opencv() {
+    // Through the crop: a source position exactly between two 1/32 steps
+    // rounds to the even step. Checked directly on the helper's contract.
+    for (x, want) in [
+        (0.5, 0.0),
+        (1.5, 2.0),
+        (2.5, 2.0),
+        (-0.5, -0.0),
+        (-1.5, -2.0),
+        (3.2, 3.0),
+        (-3.7, -4.0),
+        (1e17, 1e17),
+        (123456.5, 123456.0),
+    ] {
+        assert_eq!(crop::round_half_even_for_tests(x), want, "{x}");
+        assert_eq!(
+            crop::round_half_even_for_tests(x),
+            x.round_ties_even(),
+            "{x}"
+        );
+    }
+}
