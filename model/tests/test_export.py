@@ -62,3 +62,26 @@ def test_verify_refuses_a_model_that_differs(exported, trained_run):
         net.head.fc.bias += 0.01  # PyTorch side moved: the ONNX file no longer matches
     with pytest.raises(ExportError, match="differs from PyTorch"):
         verify(net, path, {"x": np.zeros((1, 3, 224, 224), np.float32)})
+
+
+def test_only_robot_exports_and_evaluates_its_robot_branch(tmp_path, synthetic_data):
+    """OnlyRobot (the paper's reference) has no human branch: it is exported on robot images and
+    evaluated on robot view 0."""
+    from transdexnet.data import ShardDataset
+    from transdexnet.evaluate import predict_onnx
+    from transdexnet.export import export
+    from transdexnet.train import parse_args, train
+
+    run = tmp_path / "run"
+    train(parse_args(["--config", "tiny", "--variant", "only-robot", "--data", str(synthetic_data), "--out", str(run),
+                      "--epochs", "1", "--max-steps", "2", "--batch-size", "8", "--no-progress"]))
+    path = tmp_path / "robot.onnx"
+    report = export(run / "ckpt.pt", path, data=synthetic_data)
+    assert report["metadata"]["transdexnet.input_domain"] == "robot"
+    net, _ = load_checkpoint(run / "ckpt.pt")
+    ds = ShardDataset(synthetic_data, "test", load_robot=False)
+    pred, meta = predict_onnx(path, ds)
+    views = np.stack([ShardDataset(synthetic_data, "test")[i]["robot"][0].numpy() for i in range(len(ds))])
+    with torch.no_grad():
+        want = net.branch("robot", torch.from_numpy(views).permute(0, 3, 1, 2).float() / 255)[0].numpy()
+    assert np.abs(pred - want).max() <= ATOL

@@ -76,3 +76,10 @@ def test_malformed_datasets_are_refused(tmp_path, synthetic_data):
         f.unlink()
     with pytest.raises(DatasetFormatError, match="no shard"):
         ShardDataset(root, "val")
+
+
+def test_human_only_reading_skips_the_robot_views(synthetic_data):
+    ds = ShardDataset(synthetic_data, "val", load_robot=False)
+    item = ds[0]
+    assert "robot" not in item and item["human"].shape == (224, 224, 3)
+    assert "robot" not in ds.shard_arrays(0)

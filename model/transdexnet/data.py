@@ -67,13 +67,15 @@ def check_meta_joints(meta: dict, joints: JointTable, where: str) -> None:
         )
 
 
-def check_shard(arrays: dict, path: Path) -> int:
-    """Checks names, dtypes and shapes of one shard; returns its row count."""
-    missing = [k for k in (*ARRAYS, "source") if k not in arrays]
+def check_shard(arrays: dict, path: Path, names: tuple[str, ...] = (*ARRAYS, "source")) -> int:
+    """Checks names, dtypes and shapes of the given arrays of one shard; returns its row count."""
+    missing = [k for k in names if k not in arrays]
     if missing:
         raise DatasetFormatError(f"{path}: missing arrays {missing}")
     n = arrays["joints"].shape[0] if arrays["joints"].ndim else -1
     for name, (dtype, shape) in ARRAYS.items():
+        if name not in names:
+            continue
         a = arrays[name]
         if a.dtype != dtype or a.shape != (n, *shape):
             raise DatasetFormatError(
@@ -128,12 +130,12 @@ class ShardDataset(Dataset):
     def shard_arrays(self, shard: int) -> dict:
         if self._cached is None or self._cached[0] != shard:
             path = self.shards[shard]
+            # Without the robot views (a human-branch model's validation and evaluation), they are not
+            # decoded at all: nine times the human crop's size.
+            names = tuple(k for k in (*ARRAYS, "source") if k != "robot" or self.load_robot)
             with np.load(path, allow_pickle=False) as f:
-                names = [k for k in (*ARRAYS, "source") if k != "robot" or self.load_robot]
                 arrays = {k: f[k] for k in names if k in f.files}
-                if not self.load_robot and "robot" in f.files:
-                    arrays["robot"] = np.zeros((arrays["joints"].shape[0], N_VIEWS, IMAGE_SIZE, IMAGE_SIZE, 3), np.uint8)
-            check_shard(arrays, path)
+            check_shard(arrays, path, names)
             self._cached = (shard, arrays)
         return self._cached[1]
 

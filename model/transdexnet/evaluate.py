@@ -37,6 +37,8 @@ def predict_onnx(path: Path, ds: ShardDataset, batch: int = 16, threads: int = 1
     if names is not None and tuple(names.split(",")) != ds.joints.names:
         raise EvaluationError(f"{path}: outputs joints {names}, the dataset has {','.join(ds.joints.names)}")
     domain = meta.get("transdexnet.input_domain", "human")
+    if domain == "robot" and not ds.load_robot:
+        ds = ShardDataset(ds.root, ds.split, ds.joints, load_robot=True)
     preds = []
     for start in range(0, len(ds), batch):
         items = [ds[i] for i in range(start, min(start + batch, len(ds)))]
@@ -126,7 +128,7 @@ def plot_report(report: dict, out: Path) -> list[str]:
 def evaluate(models: list[Path], data: Path, split: str = "test", baseline: Path | None = None,
              out: Path | None = None, plots: bool = True) -> dict:
     joints = load_joint_table()
-    ds = ShardDataset(data, split, joints)
+    ds = ShardDataset(data, split, joints, load_robot=False)
     truth = np.stack([ds[i]["joints"].numpy() for i in range(len(ds))]).astype(np.float64)
     keys = [(ds[i]["source"], ds[i]["frame"]) for i in range(len(ds))]
     report = {"data": str(data), "split": split, "frames": len(ds), "results": {}}
