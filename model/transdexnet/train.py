@@ -139,7 +139,9 @@ def train(args) -> dict:
     if args.resume:
         if not ckpt_path.is_file():
             raise SystemExit(f"--resume: {ckpt_path} does not exist")
-        ck = torch.load(ckpt_path, map_location=device, weights_only=False)
+        # Loaded on the CPU: the RNG states must stay CPU tensors; load_state_dict moves the weights and
+        # the optimiser state to the model's device.
+        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
         if ck["config"] != cfg.to_dict():
             raise SystemExit(f"--resume: {ckpt_path} was trained with config {ck['config']}, not {cfg.to_dict()}")
         net.load_state_dict(ck["model"])
