@@ -185,6 +185,10 @@ def test_freihand_layout_goes_the_same_path(teleopd, tmp_path):
     spec = kinematics.load_spec()
     first = np.array([labels[0].joints_raw[n] for n in spec.label_names], np.float32)
     assert np.abs(rows[0][2] - first).max() < 1e-6
+    # A converted HO-3D sequence: the whole folder is one source.
+    meta = build.build([root], tmp_path / "seq", seed=1, teleopd=str(teleopd), progress=False,
+                       freihand_sources="folder")
+    assert meta["splits"]["train"] == ["FreiHAND_pub_v2"] and meta["counts"]["train"] == 4
 
 
 def test_a_freihand_folder_with_missing_images_is_refused(teleopd, tmp_path):

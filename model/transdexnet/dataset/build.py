@@ -187,6 +187,7 @@ def build(
     progress: bool = True,
     labels: str = "filtered",
     freihand_set: str = "training",
+    freihand_sources: str = "pose",
 ) -> dict:
     from tqdm import tqdm
 
@@ -208,7 +209,7 @@ def build(
                 kinds.append("freihand")
                 for f in freihand.label_layout(binary, p, work, max_frames, freihand_set):
                     # Each image is its own pose: the per-frame solution, never a filter across images.
-                    src = f"{bases[i]}:{f.pose:08d}"
+                    src = f"{bases[i]}:{f.pose:08d}" if freihand_sources == "pose" else bases[i]
                     samples.append(Sample(i, src, f.index, f.joints_raw, f.residual_mm, None, f.image))
                 continue
             kinds.append("video" if p.is_file() else "folder")
@@ -279,6 +280,7 @@ def build(
         "inputs": [{"source": b, "file": p.name} for b, p in zip(bases, inputs)],
         "max_frames": max_frames,
         "label_source": labels,
+        "freihand_sources": freihand_sources,
         "clip_seconds": clip_seconds,
         "cameras": camera_meta(),
         "human_crop": "224x224 rotated crop_px of teleopd landmarks --hands, bilinear, edges replicated",
@@ -309,11 +311,15 @@ def main(argv: list[str] | None = None) -> int:
                     "solution (joints_raw); docs/DATASET.md")
     ap.add_argument("--freihand-set", choices=("training", "evaluation"), default="training",
                     help="which set of a FreiHAND folder given as --input")
+    ap.add_argument("--freihand-sources", choices=("pose", "folder"), default="pose",
+                    help="a FreiHAND-layout folder: one source per pose (FreiHAND) or the whole "
+                    "folder one source (a converted HO-3D sequence)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:
         meta = build(a.input, a.out, a.max_frames, a.seed, a.teleopd, a.shard_size, a.clip_seconds,
-                     a.val, a.test, a.shadow_assets, not a.no_progress, a.labels, a.freihand_set)
+                     a.val, a.test, a.shadow_assets, not a.no_progress, a.labels, a.freihand_set,
+                     a.freihand_sources)
     except (BuildError, human.HumanSideError, kinematics.SpecError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -86,31 +86,31 @@ def background(rng: np.random.Generator, size: int = SIZE) -> np.ndarray:
     """One of four procedural backgrounds (u8 [size, size, 3]): a flat colour, a linear gradient,
     a checkerboard of random scale, or smooth colour noise (bilinear upsampled random grid)."""
     kind = rng.integers(4)
-    c0, c1 = rng.uniform(0, 255, 3), rng.uniform(0, 255, 3)
-    yy, xx = np.mgrid[0:size, 0:size] / (size - 1)
+    c0, c1 = rng.uniform(0, 255, 3).astype(np.float32), rng.uniform(0, 255, 3).astype(np.float32)
+    ramp = np.linspace(0, 1, size, dtype=np.float32)
     if kind == 0:
         img = np.broadcast_to(c0, (size, size, 3))
     elif kind == 1:
         a = rng.uniform(0, 2 * np.pi)
-        t = (np.cos(a) * (xx - 0.5) + np.sin(a) * (yy - 0.5)) / np.sqrt(2) + 0.5
-        img = c0 + t[..., None] * (c1 - c0)
+        t = ((np.cos(a) * (ramp[None, :] - 0.5) + np.sin(a) * (ramp[:, None] - 0.5)) / np.sqrt(2) + 0.5)
+        img = c0 + t[..., None].astype(np.float32) * (c1 - c0)
     elif kind == 2:
         n = rng.integers(3, 13)
-        m = ((np.floor(xx * n) + np.floor(yy * n)) % 2)[..., None]
+        cells = np.floor(ramp * n * 0.9999).astype(int)
+        m = ((cells[:, None] + cells[None, :]) % 2)[..., None].astype(np.float32)
         img = c0 + m * (c1 - c0)
     else:
         g = rng.integers(3, 9)
-        grid = rng.uniform(0, 255, (g, g, 3))
-        gx, gy = xx * (g - 1), yy * (g - 1)
-        x0, y0 = np.minimum(gx.astype(int), g - 2), np.minimum(gy.astype(int), g - 2)
-        fx, fy = (gx - x0)[..., None], (gy - y0)[..., None]
-        img = (
-            grid[y0, x0] * (1 - fx) * (1 - fy)
-            + grid[y0, x0 + 1] * fx * (1 - fy)
-            + grid[y0 + 1, x0] * (1 - fx) * fy
-            + grid[y0 + 1, x0 + 1] * fx * fy
-        )
-    return np.clip(np.asarray(img), 0, 255).astype(np.uint8)
+        grid = rng.uniform(0, 255, (g, g, 3)).astype(np.float32)
+        # Separable bilinear upsampling: rows, then columns.
+        pos = ramp * (g - 1)
+        i0 = np.minimum(pos.astype(int), g - 2)
+        f = (pos - i0)[:, None]
+        w = np.zeros((size, g), np.float32)
+        w[np.arange(size), i0] = 1 - f[:, 0]
+        w[np.arange(size), i0 + 1] = f[:, 0]
+        img = np.matmul(w, np.tensordot(w, grid, (1, 0)))
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
 def _quat(rot: np.ndarray) -> np.ndarray:
