@@ -32,3 +32,16 @@ def test_resume_continues_exactly(tmp_path, synthetic_data):
     for k in a["model"]:
         assert torch.equal(a["model"][k], b["model"][k]), k
     assert len(list(csv.DictReader(open(tmp_path / "b" / "log.csv")))) == 3
+
+
+def test_trains_without_a_validation_split(tmp_path):
+    from transdexnet.data import write_synthetic
+
+    data = write_synthetic(tmp_path / "d", 4, seed=2)
+    for f in (data / "val").glob("*.npz"):
+        f.unlink()
+    result = train(parse_args(["--config", "tiny", "--variant", "only-human", "--data", str(data), "--out",
+                               str(tmp_path / "r"), "--epochs", "1", "--batch-size", "4", "--no-progress"]))
+    assert result["steps"] == 1
+    row = next(csv.DictReader(open(tmp_path / "r" / "log.csv")))
+    assert row["val_mae_rad"] == "" and float(row["train_joint_human"]) > 0

@@ -128,7 +128,11 @@ def train(args) -> dict:
     loss_fn = TransDexLoss(joints, weights).to(device)
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     train_set = ShardDataset(args.data, "train", joints, load_robot=cfg.has_robot)
-    val_set = ShardDataset(args.data, "val", joints, load_robot=not cfg.has_human)
+    # A small build may have no validation source: train without the validation columns then.
+    has_val = any((args.data / "val").glob("shard-*.npz"))
+    val_set = ShardDataset(args.data, "val", joints, load_robot=not cfg.has_human) if has_val else []
+    if not has_val:
+        print(f"{args.data / 'val'}: no shards, training without validation", file=sys.stderr)
     sampler = ShardSampler(train_set, args.seed)
     loader = DataLoader(train_set, batch_size=args.batch_size, sampler=sampler, drop_last=False,
                         num_workers=args.workers, pin_memory=device.type == "cuda")
