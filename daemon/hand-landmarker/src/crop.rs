@@ -153,8 +153,8 @@ pub fn warp_into(
         for u in 0..side {
             let sx = o[0] + du[0] * u as f64 + vx;
             let sy = o[1] + du[1] * u as f64 + vy;
-            let fx = round_half_even(sx * SUBPIXEL) as i64;
-            let fy = round_half_even(sy * SUBPIXEL) as i64;
+            let fx = round_to_int(sx * SUBPIXEL);
+            let fy = round_to_int(sy * SUBPIXEL);
             let (x0, y0) = (fx >> 5, fy >> 5);
             let (ax, ay) = ((fx & 31) as i32, (fy & 31) as i32);
             // OpenCV's weights are these ×32 (15 bits in all): exact in
@@ -164,34 +164,46 @@ pub fn warp_into(
             let w10 = (32 - ax) * ay;
             let w11 = ax * ay;
             let i = v * side + u;
-            let mut mix = |p00: &[u8], p01: &[u8], p10: &[u8], p11: &[u8]| {
-                for (c, dst) in [&mut r_plane[i], &mut g_plane[i], &mut b_plane[i]]
-                    .into_iter()
-                    .enumerate()
-                {
-                    let acc = i32::from(p00[c]) * w00
-                        + i32::from(p01[c]) * w01
-                        + i32::from(p10[c]) * w10
-                        + i32::from(p11[c]) * w11;
-                    *dst = UNIT[((acc + (1 << (COEF_BITS - 6))) >> (COEF_BITS - 5)) as usize];
-                }
-            };
-            if x0 >= 0 && y0 >= 0 && x0 + 1 < iw && y0 + 1 < ih {
+            let rgb = if x0 >= 0 && y0 >= 0 && x0 + 1 < iw && y0 + 1 < ih {
                 let top = y0 as usize * stride + 3 * x0 as usize;
                 let bottom = top + stride;
-                let (t, b) = (&px[top..top + 6], &px[bottom..bottom + 6]);
-                mix(&t[..3], &t[3..], &b[..3], &b[3..]);
+                let t: &[u8; 6] = px[top..top + 6].try_into().expect("6 bytes");
+                let b: &[u8; 6] = px[bottom..bottom + 6].try_into().expect("6 bytes");
+                mix(
+                    [t[0], t[1], t[2]],
+                    [t[3], t[4], t[5]],
+                    [b[0], b[1], b[2]],
+                    [b[3], b[4], b[5]],
+                    [w00, w01, w10, w11],
+                )
             } else {
-                let (p00, p01, p10, p11) = (
+                mix(
                     fetch(x0, y0),
                     fetch(x0 + 1, y0),
                     fetch(x0, y0 + 1),
                     fetch(x0 + 1, y0 + 1),
-                );
-                mix(&p00, &p01, &p10, &p11);
-            }
+                    [w00, w01, w10, w11],
+                )
+            };
+            r_plane[i] = UNIT[rgb[0] as usize];
+            g_plane[i] = UNIT[rgb[1] as usize];
+            b_plane[i] = UNIT[rgb[2] as usize];
         }
     }
+}
+
+/// Bilinear mix of four pixels with OpenCV's weights (÷32, 10 bits): each
+/// channel (Σ p·w + 2^9) >> 10, which is ≤ 255 since the weights sum to 1024.
+#[inline(always)]
+fn mix(p00: [u8; 3], p01: [u8; 3], p10: [u8; 3], p11: [u8; 3], w: [i32; 4]) -> [u8; 3] {
+    let c = |k: usize| {
+        let acc = i32::from(p00[k]) * w[0]
+            + i32::from(p01[k]) * w[1]
+            + i32::from(p10[k]) * w[2]
+            + i32::from(p11[k]) * w[3];
+        ((acc + (1 << (COEF_BITS - 6))) >> (COEF_BITS - 5)) as u8
+    };
+    [c(0), c(1), c(2)]
 }
 
 /// Rounds to the nearest integer, ties to even (OpenCV's `cvRound`), as
@@ -206,6 +218,19 @@ fn round_half_even(x: f64) -> f64 {
         (x + MAGIC) - MAGIC
     } else {
         x.round_ties_even()
+    }
+}
+
+/// [`round_half_even`] as an integer: for |x| < 2^31 the low 32 bits of
+/// x + 1.5 · 2^52 are the rounded value in two's complement, which saves the
+/// subtraction and a saturating conversion per coordinate.
+#[inline(always)]
+fn round_to_int(x: f64) -> i64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    if x.abs() < 2_147_483_648.0 {
+        i64::from((x + MAGIC).to_bits() as u32 as i32)
+    } else {
+        round_half_even(x) as i64
     }
 }
 
@@ -241,4 +266,9 @@ pub fn letterbox_into(image: &RgbView<'_>, side: usize, out: &mut [f32]) -> [f64
 #[cfg(test)]
 pub(crate) fn round_half_even_for_tests(x: f64) -> f64 {
     round_half_even(x)
+}
+
+#[cfg(test)]
+pub(crate) fn round_to_int_for_tests(x: f64) -> i64 {
+    round_to_int(x)
 }

@@ -486,6 +486,9 @@ fn rounding_is_half_to_even_like_opencv() {
         (-3.7, -4.0),
         (1e17, 1e17),
         (123456.5, 123456.0),
+        (-123456.5, -123456.0),
+        (-2_000_000_000.5, -2_000_000_000.0),
+        (3e9 + 0.5, 3e9),
     ] {
         assert_eq!(crop::round_half_even_for_tests(x), want, "{x}");
         assert_eq!(
@@ -493,5 +496,12 @@ fn rounding_is_half_to_even_like_opencv() {
             x.round_ties_even(),
             "{x}"
         );
+        if x.abs() < 1e10 {
+            assert_eq!(
+                crop::round_to_int_for_tests(x),
+                x.round_ties_even() as i64,
+                "{x}"
+            );
+        }
     }
 }
