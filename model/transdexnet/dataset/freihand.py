@@ -54,7 +54,7 @@ def label_layout(teleopd: Path, root: Path, work: Path, max_frames: int | None, 
             raise human.HumanSideError(f"{xyz_path}: pose {pose} is not 21 [x, y, z] points")
         # One retarget run per pose: the solver warm-starts from the previous frame and its
         # smoothness term pulls towards it, so a file of unrelated images would give labels that
-        # depend on the image order. Alone, each pose is solved from the spec's rest pose.
+        # depend on the image order. Alone, each pose is solved from the solver's own start.
         lm.write_text(json.dumps({"t": 0.0, "format": "mediapipe_world", "side": "right", "points": pts}) + "\n")
         out = human.retarget(teleopd, lm, joints)
         if len(out) != 1:

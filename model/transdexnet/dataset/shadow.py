@@ -37,7 +37,6 @@ for _k in (5, 4, 3, 2, 1):
 for _k, _s in ((5, 1.0), (4, 1.0), (3, 1.0), (2, -1.0), (1, -1.0)):
     JOINT_MAP[f"THJ{_k}"] = (f"robot0:THJ{_k - 1}", _s)
 WRIST_MAP = {"WRJ2": "robot0:WRJ1", "WRJ1": "robot0:WRJ0"}
-# Its distal tendon couplings, as (its J0, its J1) -> our (distal, middle).
 TIP_SITES = {  # ours (spec [links] tips) -> its fingertip site (same 0.026 / 0.0275 m offsets)
     "thtip": "robot0:S_thtip",
     "fftip": "robot0:S_fftip",
