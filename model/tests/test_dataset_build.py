@@ -200,3 +200,9 @@ def test_a_freihand_folder_with_missing_images_is_refused(teleopd, tmp_path):
     write_jpeg(root / "training_rgb" / "00000000.jpg", np.zeros((224, 224, 3), np.uint8))
     with pytest.raises(human.HumanSideError, match="not a multiple of 2 poses"):
         freihand.label_layout(teleopd, root, tmp_path / "w", None)
+
+
+def test_the_command_line_names_a_missing_input(tmp_path, capsys):
+    assert build.main(["--input", str(tmp_path / "nope.mp4"), "--out", str(tmp_path / "o"), "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert "input not found" in err and "nope.mp4" in err
