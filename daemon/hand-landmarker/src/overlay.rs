@@ -4,31 +4,8 @@
 
 use crate::{LANDMARKS, PixelRect};
 
-/// MediaPipe's hand connections (its `HAND_CONNECTIONS`): each finger from
-/// the wrist out, and the palm's edge.
-pub const CONNECTIONS: [(usize, usize); 21] = [
-    (0, 1),
-    (1, 2),
-    (2, 3),
-    (3, 4),
-    (0, 5),
-    (5, 6),
-    (6, 7),
-    (7, 8),
-    (5, 9),
-    (9, 10),
-    (10, 11),
-    (11, 12),
-    (9, 13),
-    (13, 14),
-    (14, 15),
-    (15, 16),
-    (13, 17),
-    (17, 18),
-    (18, 19),
-    (19, 20),
-    (0, 17),
-];
+/// MediaPipe's hand connections (the one list, in `teleopd-landmarks`).
+pub use teleopd_landmarks::HAND_CONNECTIONS as CONNECTIONS;
 
 /// An RGB8 image to draw on.
 pub struct Canvas<'a> {

@@ -11,6 +11,34 @@ pub use teleopd_hand_spec::{Side, UnknownSide};
 /// Number of landmarks in the canonical (MediaPipe Hands) layout.
 pub const LANDMARK_COUNT: usize = 21;
 
+/// MediaPipe's hand connections (its `HAND_CONNECTIONS`) between the
+/// landmarks in its order: each finger from the wrist out, then the palm's
+/// edge. The skeleton every view of a hand draws (recorder scene and
+/// annotations, overlays).
+pub const HAND_CONNECTIONS: [(usize, usize); LANDMARK_COUNT] = [
+    (0, 1),
+    (1, 2),
+    (2, 3),
+    (3, 4),
+    (0, 5),
+    (5, 6),
+    (6, 7),
+    (7, 8),
+    (5, 9),
+    (9, 10),
+    (10, 11),
+    (11, 12),
+    (9, 13),
+    (13, 14),
+    (14, 15),
+    (15, 16),
+    (13, 17),
+    (0, 17),
+    (17, 18),
+    (18, 19),
+    (19, 20),
+];
+
 /// For each MediaPipe-21 landmark, the index of the same joint in the
 /// OpenXR `XR_EXT_hand_tracking` 26-joint order (palm and the four finger
 /// metacarpal bases are skipped: MediaPipe has no equivalent).

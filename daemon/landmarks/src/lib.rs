@@ -23,8 +23,8 @@ pub use canonical::{
 };
 pub use error::{DegeneratePalm, LandmarkError};
 pub use format::{
-    LANDMARK_COUNT, Landmark, LandmarkFormat, OPENXR26_TO_MEDIAPIPE, Side, UnknownName,
-    UnknownSide, WEBXR25_TO_MEDIAPIPE,
+    HAND_CONNECTIONS, LANDMARK_COUNT, Landmark, LandmarkFormat, OPENXR26_TO_MEDIAPIPE, Side,
+    UnknownName, UnknownSide, WEBXR25_TO_MEDIAPIPE,
 };
 pub use frame::LandmarkFrame;
 pub use linalg::symmetric_eigen3;

@@ -35,30 +35,8 @@ MSG: builtin_interfaces/Time\n\
 int32 sec\n\
 uint32 nanosec\n";
 
-/// MediaPipe hand connections (landmark index pairs).
-pub const BONES: [(usize, usize); 21] = [
-    (0, 1),
-    (1, 2),
-    (2, 3),
-    (3, 4),
-    (0, 5),
-    (5, 6),
-    (6, 7),
-    (7, 8),
-    (5, 9),
-    (9, 10),
-    (10, 11),
-    (11, 12),
-    (9, 13),
-    (13, 14),
-    (14, 15),
-    (15, 16),
-    (13, 17),
-    (0, 17),
-    (17, 18),
-    (18, 19),
-    (19, 20),
-];
+/// MediaPipe hand connections (landmark index pairs): the one list.
+pub const BONES: [(usize, usize); 21] = teleopd_landmarks::HAND_CONNECTIONS;
 
 /// `right` or `left`.
 pub fn side_name(s: u8) -> &'static str {
