@@ -185,7 +185,7 @@ def build(
     test: float = 0.1,
     assets: str | None = None,
     progress: bool = True,
-    labels: str = "filtered",
+    labels: str = "raw",
     freihand_set: str = "training",
     freihand_sources: str = "pose",
 ) -> dict:
@@ -306,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--val", type=float, default=0.1, help="fraction of sources for validation")
     ap.add_argument("--test", type=float, default=0.1, help="fraction of sources for test")
     ap.add_argument("--shadow-assets", help="gymnasium-robotics envs/assets folder (default: the wheel's)")
-    ap.add_argument("--labels", choices=("filtered", "raw"), default="filtered",
+    ap.add_argument("--labels", choices=("filtered", "raw"), default="raw",
                     help="videos / folders: retarget's filtered command (joints) or its per-frame "
                     "solution (joints_raw); docs/DATASET.md")
     ap.add_argument("--freihand-set", choices=("training", "evaluation"), default="training",
