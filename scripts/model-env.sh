@@ -40,9 +40,9 @@ if [ ! -x $venv/bin/python ]; then
   "$uv" venv --quiet --python "$(command -v python3)" $venv || fail "uv venv $venv failed"
 fi
 echo "model-env.sh: installing ${reqs[*]} into $venv (first run downloads about 2.5 GB)"
-for r in "${reqs[@]}"; do
-  "$uv" pip install --quiet --python $venv/bin/python --no-deps -r "$r" || fail "uv pip install --no-deps -r $r failed"
-done
+# sync: exactly the listed set (no dependency resolution, like --no-deps), and a package dropped from
+# the lists is removed from the venv too.
+"$uv" pip sync --quiet --python $venv/bin/python "${reqs[@]}" || fail "uv pip sync ${reqs[*]} failed"
 "$uv" pip install --quiet --python $venv/bin/python --no-deps --no-build-isolation -e model \
   || fail "installing model/ (transdexnet) editable failed"
 $venv/bin/python -c "import torch, onnx, onnxscript, onnxruntime, transdexnet" \
