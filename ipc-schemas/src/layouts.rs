@@ -117,7 +117,10 @@ impl Visitor for Offsets<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{HandCommand, HandLandmarks, HandState, Header, JointTargets, StageStatus};
+    use crate::{
+        HandCommand, HandImageLandmarks, HandLandmarks, HandState, Header, JointTargets,
+        StageStatus,
+    };
 
     fn layout<'a>(all: &'a [Layout], name: &str) -> &'a Layout {
         all.iter().find(|l| l.type_name == name).unwrap()
@@ -143,7 +146,8 @@ mod tests {
                 "Registers",
                 "HandState",
                 "StageStatus",
-                "LatencySummary"
+                "LatencySummary",
+                "HandImageLandmarks"
             ]
         );
         let l = layout(&all, "HandLandmarks");
@@ -172,6 +176,10 @@ mod tests {
         let l = layout(&all, "Header");
         assert_eq!(offset(l, "sequence"), offset_of!(Header, sequence));
         assert_eq!(layout(&all, "Name").size, NAME_LEN);
+        let l = layout(&all, "HandImageLandmarks");
+        assert_eq!(offset(l, "points"), offset_of!(HandImageLandmarks, points));
+        assert_eq!(offset(l, "crop"), offset_of!(HandImageLandmarks, crop));
+        assert_eq!(l.size, size_of::<HandImageLandmarks>());
     }
 
     /// A field table may leave out padding only: the bytes between its

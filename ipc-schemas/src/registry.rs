@@ -107,7 +107,8 @@ mod tests {
                 "JointTargets",
                 "HandCommand",
                 "HandState",
-                "StageStatus"
+                "StageStatus",
+                "HandImageLandmarks"
             ]
         );
         for (t, schema) in &n.0 {
