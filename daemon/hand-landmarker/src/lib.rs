@@ -21,7 +21,10 @@ pub mod rect;
 
 pub use crop::{Border, PixelRect, RgbView, ViewError};
 pub use landmark::{LANDMARK_INPUT, LandmarkTensors};
-pub use onnx::{Execution, ModelError, OnnxHandModels, RuntimeSettings, find_onnxruntime};
+pub use onnx::{
+    Execution, ModelError, OnnxHandModels, RuntimeSettings, Sessions, describe_ports,
+    find_onnxruntime,
+};
 pub use palm::{PALM_INPUT, PalmDecoder};
 pub use rect::NormRect;
 

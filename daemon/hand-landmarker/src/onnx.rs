@@ -285,6 +285,81 @@ const LANDMARK_OUT: [Port; 4] = [
     },
 ];
 
+/// Opens model files as sessions with one set of options: the runtime at a
+/// path (loaded once per process), the thread and spinning settings, and
+/// the execution provider `settings.execution` resolves to. Every model
+/// teleopd runs (the hand models, TransDexNet) is opened this way.
+pub struct Sessions {
+    env: &'static ort::environment::Environment,
+    settings: RuntimeSettings,
+    cuda: bool,
+}
+
+impl Sessions {
+    pub fn new(runtime: &Path, settings: RuntimeSettings) -> Result<Self, ModelError> {
+        let env = environment(runtime)?;
+        let cuda_available = <ep::CUDA as ExecutionProvider>::is_available().unwrap_or(false);
+        let cuda = match settings.execution {
+            Execution::Cpu => false,
+            Execution::Auto => cuda_available,
+            Execution::Cuda if cuda_available => true,
+            Execution::Cuda => return Err(ModelError::Provider("CUDA")),
+        };
+        Ok(Self {
+            env,
+            settings,
+            cuda,
+        })
+    }
+
+    /// "CPU" or "CUDA".
+    pub fn provider(&self) -> &'static str {
+        if self.cuda { "CUDA" } else { "CPU" }
+    }
+
+    /// The model file at `path` (`what` names it in errors) as a session.
+    pub fn open(&self, what: &'static str, path: &Path) -> Result<Session, ModelError> {
+        let err = |reason: String| ModelError::Load {
+            what,
+            path: path.to_path_buf(),
+            reason,
+        };
+        // Read it ourselves: a missing file or a directory is named as
+        // such, and a FIFO cannot hang the runtime.
+        let meta = std::fs::metadata(path).map_err(|e| err(e.to_string()))?;
+        if !meta.is_file() {
+            return Err(err("not a regular file".into()));
+        }
+        let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+        let mut builder = Session::builder(self.env)
+            .map_err(|e| err(e.to_string()))?
+            .with_optimization_level(GraphOptimizationLevel::All)
+            .map_err(|e| err(e.to_string()))?
+            .with_intra_threads(self.settings.intra_threads.max(1))
+            .map_err(|e| err(e.to_string()))?
+            .with_inter_threads(1)
+            .map_err(|e| err(e.to_string()))?
+            .with_intra_op_spinning(self.settings.spinning)
+            .map_err(|e| err(e.to_string()))?
+            .with_inter_op_spinning(false)
+            .map_err(|e| err(e.to_string()))?;
+        if self.cuda {
+            builder = builder
+                .with_execution_providers([ep::CUDA::default().build().error_on_failure()])
+                .map_err(|e| err(e.to_string()))?;
+        }
+        builder
+            .commit_from_memory(&bytes)
+            .map_err(|e| err(e.to_string()))
+    }
+}
+
+/// The description of a session's inputs or outputs for an error message:
+/// `` `name` f32 [1, 3, 224, 224] ``, comma separated.
+pub fn describe_ports(outlets: &[ort::value::Outlet]) -> String {
+    describe_found(outlets)
+}
+
 /// MediaPipe's palm detector and hand landmark model as ONNX Runtime sessions.
 pub struct OnnxHandModels {
     palm: Session,
@@ -309,48 +384,8 @@ impl OnnxHandModels {
         landmarks: &Path,
         settings: RuntimeSettings,
     ) -> Result<Self, ModelError> {
-        let env = environment(runtime)?;
-        let cuda_available = <ep::CUDA as ExecutionProvider>::is_available().unwrap_or(false);
-        let use_cuda = match settings.execution {
-            Execution::Cpu => false,
-            Execution::Auto => cuda_available,
-            Execution::Cuda if cuda_available => true,
-            Execution::Cuda => return Err(ModelError::Provider("CUDA")),
-        };
-        let open = |what: &'static str, path: &Path| -> Result<Session, ModelError> {
-            let err = |reason: String| ModelError::Load {
-                what,
-                path: path.to_path_buf(),
-                reason,
-            };
-            // Read it ourselves: a missing file or a directory is named as
-            // such, and a FIFO cannot hang the runtime.
-            let meta = std::fs::metadata(path).map_err(|e| err(e.to_string()))?;
-            if !meta.is_file() {
-                return Err(err("not a regular file".into()));
-            }
-            let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
-            let mut builder = Session::builder(env)
-                .map_err(|e| err(e.to_string()))?
-                .with_optimization_level(GraphOptimizationLevel::All)
-                .map_err(|e| err(e.to_string()))?
-                .with_intra_threads(settings.intra_threads.max(1))
-                .map_err(|e| err(e.to_string()))?
-                .with_inter_threads(1)
-                .map_err(|e| err(e.to_string()))?
-                .with_intra_op_spinning(settings.spinning)
-                .map_err(|e| err(e.to_string()))?
-                .with_inter_op_spinning(false)
-                .map_err(|e| err(e.to_string()))?;
-            if use_cuda {
-                builder = builder
-                    .with_execution_providers([ep::CUDA::default().build().error_on_failure()])
-                    .map_err(|e| err(e.to_string()))?;
-            }
-            builder
-                .commit_from_memory(&bytes)
-                .map_err(|e| err(e.to_string()))
-        };
+        let sessions = Sessions::new(runtime, settings)?;
+        let open = |what, path: &Path| sessions.open(what, path);
         let palm_session = open("palm detector", palm)?;
         check(&palm_session, "palm detector", palm, &PALM_IN, &PALM_OUT)?;
         let landmark_session = open("hand landmark", landmarks)?;
@@ -364,7 +399,7 @@ impl OnnxHandModels {
         Ok(Self {
             palm: palm_session,
             landmarks: landmark_session,
-            provider: if use_cuda { "CUDA" } else { "CPU" },
+            provider: sessions.provider(),
         })
     }
 

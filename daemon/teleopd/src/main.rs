@@ -101,6 +101,8 @@ enum Command {
     },
     /// Hand landmarks from a video, an image folder or a camera (JSON Lines for `retarget`), with an overlay.
     Landmarks(cmd::landmarks::LandmarksArgs),
+    /// TransDexNet joint angles from a video, an image folder or a camera (JSON Lines).
+    Infer(cmd::infer::InferArgs),
     /// Retarget a landmark file (JSON Lines) to joint commands (JSON Lines).
     Retarget(cmd::retarget::RetargetArgs),
     /// Publish a recorded MCAP session back onto the bus, or `--rerun retarget` and diff.
@@ -191,6 +193,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Inspect { file, json } => cmd::recording::inspect(&file, json),
         Command::Recover { file, output } => cmd::recording::recover(&file, output),
         Command::Landmarks(a) => cmd::landmarks::run(a),
+        Command::Infer(a) => cmd::infer::run(a),
         Command::Retarget(a) => cmd::retarget::run(a),
         Command::Replay(a) => cmd::replay::run(a),
         Command::Plot(a) => cmd::plot::run(a),

@@ -74,8 +74,8 @@ pub struct LandmarksArgs {
     pub threads: usize,
 }
 
-/// Where frames come from.
-enum Frames {
+/// Where frames come from (also `teleopd infer`'s input).
+pub(crate) enum Frames {
     Video(VideoReader, f64),
     Folder {
         folder: ImageFolder,
@@ -87,21 +87,17 @@ enum Frames {
 }
 
 impl Frames {
-    fn open(args: &LandmarksArgs) -> Result<Self> {
-        let input = &args.input;
+    pub(crate) fn open(input: &Path, rate: f64) -> Result<Self> {
         let meta = std::fs::metadata(input).with_context(|| format!("{}", input.display()))?;
         if meta.is_dir() {
-            if !(args.rate.is_finite() && args.rate > 0.0 && args.rate <= 240.0) {
-                bail!(
-                    "--rate must be in (0, 240] frames per second, got {}",
-                    args.rate
-                );
+            if !(rate.is_finite() && rate > 0.0 && rate <= 240.0) {
+                bail!("--rate must be in (0, 240] frames per second, got {rate}");
             }
             return Ok(Frames::Folder {
                 folder: ImageFolder::open(input)?,
                 reader: ImageReader::default(),
                 next: 0,
-                rate: args.rate,
+                rate,
             });
         }
         if std::os::unix::fs::FileTypeExt::is_char_device(&meta.file_type()) {
@@ -122,7 +118,7 @@ impl Frames {
 
     /// The next frame into `buf` (resized to fit): (index, time s, width,
     /// height), or None at the end. An unreadable image is skipped, named.
-    fn next(&mut self, buf: &mut Vec<u8>) -> Result<Option<(u64, f64, usize, usize)>> {
+    pub(crate) fn next(&mut self, buf: &mut Vec<u8>) -> Result<Option<(u64, f64, usize, usize)>> {
         match self {
             Frames::Video(reader, fps) => {
                 let size = reader.info().size;
@@ -296,7 +292,7 @@ pub fn run(args: LandmarksArgs) -> Result<()> {
             execution: Execution::Auto,
         },
     )?;
-    let mut frames = Frames::open(&args)?;
+    let mut frames = Frames::open(&args.input, args.rate)?;
     let mut pipeline = HandLandmarker::new(Settings {
         max_hands: args.max_hands,
         tracking: !args.no_tracking,

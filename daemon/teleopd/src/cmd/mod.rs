@@ -1,6 +1,7 @@
 //! The commands of the `teleopd` binary, one module each.
 pub mod calibrate;
 pub mod check;
+pub mod infer;
 pub mod landmarks;
 pub mod plot;
 pub mod recording;

@@ -1,0 +1,167 @@
+//! `teleopd infer`: a video, an image folder or a camera → TransDexNet's
+//! joint angles per frame (JSON Lines), offline: the landmark pipeline finds
+//! the hand and its crop, the model maps the crop to the hand spec's joints.
+//! The output is the model's own (unfiltered, unclamped: what evaluation
+//! wants); the daemon's stage sends it through the filter chain.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use teleopd_hand_landmarker::{
+    Execution, FrameHands, HandLandmarker, OnnxHandModels, PixelRect, RgbView, RuntimeSettings,
+    Settings, find_onnxruntime,
+};
+use teleopd_landmarks::Side;
+use teleopd_transdexnet::{INPUT, JointModel, crop_into};
+
+use crate::cmd::landmarks::Frames;
+use crate::hand_specs;
+
+#[derive(Debug, Args)]
+pub struct InferArgs {
+    /// The exported model (python -m transdexnet.export).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// A video file, a folder of PNG/JPEG images, or a V4L2 camera.
+    #[arg(long)]
+    pub input: PathBuf,
+    /// Joint JSON Lines, one frame with a hand per line ("-" for standard output).
+    #[arg(long)]
+    pub output: PathBuf,
+    /// The hand spec whose joints the model drives (its unlocked joints, in order).
+    #[arg(long, default_value = "shadow_right")]
+    pub hand: String,
+    /// The frames are mirror images (a selfie view).
+    #[arg(long)]
+    pub mirrored: bool,
+    /// Frame rate of an image folder (for the `t` of each line).
+    #[arg(long, default_value_t = 30.0)]
+    pub rate: f64,
+    /// Stop after this many frames.
+    #[arg(long)]
+    pub frames: Option<u64>,
+    /// Where scripts/hand-models.sh put MediaPipe's models (for the crop).
+    #[arg(long, default_value = "models/mediapipe")]
+    pub models: PathBuf,
+    /// libonnxruntime.so (default: TELEOPD_ONNXRUNTIME, ORT_DYLIB_PATH, the checkout's .venv).
+    #[arg(long)]
+    pub onnxruntime: Option<PathBuf>,
+    /// ONNX Runtime intra-op threads.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+}
+
+pub fn run(args: InferArgs) -> Result<()> {
+    let spec =
+        hand_specs::load(&args.hand).with_context(|| format!("hand spec {:?}", args.hand))?;
+    let names: Vec<&str> = spec
+        .dofs
+        .iter()
+        .filter(|d| d.locked.is_none())
+        .map(|d| d.name.as_str())
+        .collect();
+    let want_side = if spec.side.as_str() == "left" {
+        Side::Left
+    } else {
+        Side::Right
+    };
+    let runtime = find_onnxruntime(args.onnxruntime.as_deref())?;
+    let settings = RuntimeSettings {
+        intra_threads: args.threads.max(1),
+        spinning: false,
+        execution: Execution::Auto,
+    };
+    let mut model = JointModel::load(&runtime, &args.model, &names, settings)?;
+    let mut hands_models = OnnxHandModels::load(
+        &runtime,
+        &args.models.join("palm_detection_full.onnx"),
+        &args.models.join("hand_landmark_full.onnx"),
+        settings,
+    )?;
+    let mut frames = Frames::open(&args.input, args.rate)?;
+    // Two hands, so the spec's side is found when both are in view.
+    let mut pipeline = HandLandmarker::new(Settings {
+        max_hands: 2,
+        ..Settings::default()
+    });
+    let core = teleopd_stages::CameraHands::new("infer", "offline", args.mirrored);
+    let mut out: Box<dyn Write> = if args.output.as_os_str() == "-" {
+        Box::new(std::io::stdout().lock())
+    } else {
+        Box::new(BufWriter::new(File::create(&args.output).with_context(
+            || format!("creating {}", args.output.display()),
+        )?))
+    };
+    let source = args
+        .input
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut buf = Vec::new();
+    let mut hands = FrameHands::default();
+    let mut crop = vec![0.0f32; 3 * INPUT * INPUT];
+    let mut joints = vec![0.0f64; model.joints()];
+    let (mut n_frames, mut n_out, mut non_finite) = (0u64, 0u64, 0u64);
+    let limit = args.frames.unwrap_or(u64::MAX);
+    while n_frames < limit {
+        let Some((index, t, width, height)) = frames.next(&mut buf)? else {
+            break;
+        };
+        n_frames += 1;
+        let view = RgbView::new(&buf, width, height, 3 * width)?;
+        pipeline.process(&mut hands_models, &view, &mut hands)?;
+        let Some(hand) = hands
+            .hands()
+            .iter()
+            .find(|h| core.side_of(h).0 == want_side)
+        else {
+            continue;
+        };
+        let c = hand.crop;
+        let (w, h) = (width as f64, height as f64);
+        let mut rect = PixelRect {
+            cx: c.cx * w,
+            cy: c.cy * h,
+            w: c.w * w,
+            h: c.h * h,
+            rotation: c.rotation,
+        };
+        if args.mirrored {
+            // The model was trained on unmirrored hands: a negative width
+            // samples the crop's rows right to left (flipped in its own axes).
+            rect.w = -rect.w;
+        }
+        crop_into(&view, rect, &mut crop);
+        model.run(&crop, &mut joints)?;
+        let finite = joints.iter().all(|v| v.is_finite());
+        if !finite {
+            non_finite += 1;
+        }
+        let line = serde_json::json!({
+            "frame": index,
+            "t": t,
+            "source": source,
+            "joint_names": names,
+            "joints": if finite { serde_json::json!(joints.iter().map(|v| (v * 1e6).round() / 1e6).collect::<Vec<_>>()) } else { serde_json::Value::Null },
+        });
+        writeln!(out, "{line}")?;
+        n_out += 1;
+    }
+    out.flush()?;
+    if n_frames == 0 {
+        bail!("{}: no frames", args.input.display());
+    }
+    eprintln!(
+        "{n_frames} frames, {n_out} with a {} hand, {non_finite} non-finite model outputs ({} provider)",
+        if want_side == Side::Left {
+            "left"
+        } else {
+            "right"
+        },
+        model.provider()
+    );
+    Ok(())
+}
