@@ -43,7 +43,8 @@ pub fn side_name(s: u8) -> &'static str {
     if s == side::LEFT { "left" } else { "right" }
 }
 
-fn stamp(w: &mut JsonText<'_>, ns: u64) {
+/// A Foxglove `Time` (`{"sec", "nsec"}`) of `ns`.
+pub(crate) fn stamp(w: &mut JsonText<'_>, ns: u64) {
     w.begin_object();
     w.key("sec");
     w.value(&(ns / 1_000_000_000));

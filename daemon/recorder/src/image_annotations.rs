@@ -16,7 +16,7 @@ use std::io::Write as _;
 
 use teleopd_ipc_schemas::{HandImageLandmarks, side};
 
-use crate::foxglove::{BONES, side_name};
+use crate::foxglove::{BONES, side_name, stamp};
 use crate::json_text::JsonText;
 
 /// The MCAP schema name.
@@ -128,15 +128,6 @@ impl FrameHands {
             && m.header.capture_time_ns == first.header.capture_time_ns
             && m.hand_index > last.hand_index
     }
-}
-
-fn stamp(w: &mut JsonText<'_>, ns: u64) {
-    w.begin_object();
-    w.key("sec");
-    w.value(&(ns / 1_000_000_000));
-    w.key("nsec");
-    w.value(&(ns % 1_000_000_000));
-    w.end_object();
 }
 
 /// Non-finite numbers are not JSON; Foxglove gets 0 for them.

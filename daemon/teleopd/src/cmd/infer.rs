@@ -17,7 +17,7 @@ use teleopd_hand_landmarker::{
 use teleopd_landmarks::Side;
 use teleopd_transdexnet::{INPUT, JointModel, crop_into};
 
-use crate::cmd::landmarks::Frames;
+use crate::cmd::landmarks::{FrameInput, Frames};
 use crate::hand_specs;
 
 #[derive(Debug, Args)]
@@ -25,33 +25,14 @@ pub struct InferArgs {
     /// The exported model (python -m transdexnet.export).
     #[arg(long)]
     pub model: PathBuf,
-    /// A video file, a folder of PNG/JPEG images, or a V4L2 camera.
-    #[arg(long)]
-    pub input: PathBuf,
+    #[command(flatten)]
+    pub source: FrameInput,
     /// Joint JSON Lines, one frame with a hand per line ("-" for standard output).
     #[arg(long)]
     pub output: PathBuf,
     /// The hand spec whose joints the model drives (its unlocked joints, in order).
     #[arg(long, default_value = "shadow_right")]
     pub hand: String,
-    /// The frames are mirror images (a selfie view).
-    #[arg(long)]
-    pub mirrored: bool,
-    /// Frame rate of an image folder (for the `t` of each line).
-    #[arg(long, default_value_t = 30.0)]
-    pub rate: f64,
-    /// Stop after this many frames.
-    #[arg(long)]
-    pub frames: Option<u64>,
-    /// Where scripts/hand-models.sh put MediaPipe's models (for the crop).
-    #[arg(long, default_value = "models/mediapipe")]
-    pub models: PathBuf,
-    /// libonnxruntime.so (default: TELEOPD_ONNXRUNTIME, ORT_DYLIB_PATH, the checkout's .venv).
-    #[arg(long)]
-    pub onnxruntime: Option<PathBuf>,
-    /// ONNX Runtime intra-op threads.
-    #[arg(long, default_value_t = 1)]
-    pub threads: usize,
 }
 
 pub fn run(args: InferArgs) -> Result<()> {
@@ -68,26 +49,26 @@ pub fn run(args: InferArgs) -> Result<()> {
     } else {
         Side::Right
     };
-    let runtime = find_onnxruntime(args.onnxruntime.as_deref())?;
+    let runtime = find_onnxruntime(args.source.onnxruntime.as_deref())?;
     let settings = RuntimeSettings {
-        intra_threads: args.threads.max(1),
+        intra_threads: args.source.threads.max(1),
         spinning: false,
         execution: Execution::Auto,
     };
     let mut model = JointModel::load(&runtime, &args.model, &names, settings)?;
     let mut hands_models = OnnxHandModels::load(
         &runtime,
-        &args.models.join("palm_detection_full.onnx"),
-        &args.models.join("hand_landmark_full.onnx"),
+        &args.source.models.join("palm_detection_full.onnx"),
+        &args.source.models.join("hand_landmark_full.onnx"),
         settings,
     )?;
-    let mut frames = Frames::open(&args.input, args.rate)?;
+    let mut frames = Frames::open(&args.source.input, args.source.rate)?;
     // Two hands, so the spec's side is found when both are in view.
     let mut pipeline = HandLandmarker::new(Settings {
         max_hands: 2,
         ..Settings::default()
     });
-    let core = teleopd_stages::CameraHands::new("infer", "offline", args.mirrored);
+    let core = teleopd_stages::CameraHands::new("infer", "offline", args.source.mirrored);
     let mut out: Box<dyn Write> = if args.output.as_os_str() == "-" {
         Box::new(std::io::stdout().lock())
     } else {
@@ -96,6 +77,7 @@ pub fn run(args: InferArgs) -> Result<()> {
         )?))
     };
     let source = args
+        .source
         .input
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -105,7 +87,7 @@ pub fn run(args: InferArgs) -> Result<()> {
     let mut crop = vec![0.0f32; 3 * INPUT * INPUT];
     let mut joints = vec![0.0f64; model.joints()];
     let (mut n_frames, mut n_out, mut non_finite) = (0u64, 0u64, 0u64);
-    let limit = args.frames.unwrap_or(u64::MAX);
+    let limit = args.source.frames.unwrap_or(u64::MAX);
     while n_frames < limit {
         let Some((index, t, width, height)) = frames.next(&mut buf)? else {
             break;
@@ -129,7 +111,7 @@ pub fn run(args: InferArgs) -> Result<()> {
             h: c.h * h,
             rotation: c.rotation,
         };
-        if args.mirrored {
+        if args.source.mirrored {
             // The model was trained on unmirrored hands: a negative width
             // samples the crop's rows right to left (flipped in its own axes).
             rect.w = -rect.w;
@@ -152,7 +134,7 @@ pub fn run(args: InferArgs) -> Result<()> {
     }
     out.flush()?;
     if n_frames == 0 {
-        bail!("{}: no frames", args.input.display());
+        bail!("{}: no frames", args.source.input.display());
     }
     eprintln!(
         "{n_frames} frames, {n_out} with a {} hand, {non_finite} non-finite model outputs ({} provider)",

@@ -28,12 +28,38 @@ pub enum Model {
     Lite,
 }
 
+/// Where `teleopd landmarks` and `teleopd infer` take frames from, and how
+/// they run the hand models on them.
 #[derive(Debug, Args)]
-pub struct LandmarksArgs {
+pub struct FrameInput {
     /// A video file, a folder of PNG/JPEG images (file name order), or a
     /// V4L2 camera (/dev/videoN).
     #[arg(long)]
     pub input: PathBuf,
+    /// The frames are mirror images (a selfie view).
+    #[arg(long)]
+    pub mirrored: bool,
+    /// Frame rate of an image folder (for the `t` of each line).
+    #[arg(long, default_value_t = 30.0)]
+    pub rate: f64,
+    /// Stop after this many frames (a camera runs until Ctrl-C otherwise).
+    #[arg(long)]
+    pub frames: Option<u64>,
+    /// Where scripts/hand-models.sh put MediaPipe's models.
+    #[arg(long, default_value = "models/mediapipe")]
+    pub models: PathBuf,
+    /// libonnxruntime.so (default: TELEOPD_ONNXRUNTIME, ORT_DYLIB_PATH, the checkout's .venv).
+    #[arg(long)]
+    pub onnxruntime: Option<PathBuf>,
+    /// ONNX Runtime intra-op threads.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+}
+
+#[derive(Debug, Args)]
+pub struct LandmarksArgs {
+    #[command(flatten)]
+    pub source: FrameInput,
     /// Landmark JSON Lines, one hand per line ("-" for standard output).
     #[arg(long)]
     pub output: PathBuf,
@@ -51,27 +77,9 @@ pub struct LandmarksArgs {
     /// Hands to find per frame (1 or 2).
     #[arg(long, default_value_t = 1)]
     pub max_hands: usize,
-    /// The frames are mirror images (a selfie view).
-    #[arg(long)]
-    pub mirrored: bool,
     /// Run the palm detector on every frame (MediaPipe's static_image_mode).
     #[arg(long)]
     pub no_tracking: bool,
-    /// Frame rate of an image folder (for the `t` of each line).
-    #[arg(long, default_value_t = 30.0)]
-    pub rate: f64,
-    /// Stop after this many frames (a camera runs until Ctrl-C otherwise).
-    #[arg(long)]
-    pub frames: Option<u64>,
-    /// Where scripts/hand-models.sh put the models.
-    #[arg(long, default_value = "models/mediapipe")]
-    pub models: PathBuf,
-    /// libonnxruntime.so (default: TELEOPD_ONNXRUNTIME, ORT_DYLIB_PATH, the checkout's .venv).
-    #[arg(long)]
-    pub onnxruntime: Option<PathBuf>,
-    /// ONNX Runtime intra-op threads.
-    #[arg(long, default_value_t = 1)]
-    pub threads: usize,
 }
 
 /// Where frames come from (also `teleopd infer`'s input).
@@ -277,28 +285,28 @@ pub fn run(args: LandmarksArgs) -> Result<()> {
     if !(1..=teleopd_hand_landmarker::MAX_HANDS).contains(&args.max_hands) {
         bail!("--max-hands must be 1 or 2, got {}", args.max_hands);
     }
-    let runtime = find_onnxruntime(args.onnxruntime.as_deref())?;
+    let runtime = find_onnxruntime(args.source.onnxruntime.as_deref())?;
     let m = match args.model {
         Model::Full => "full",
         Model::Lite => "lite",
     };
     let mut models = OnnxHandModels::load(
         &runtime,
-        &args.models.join(format!("palm_detection_{m}.onnx")),
-        &args.models.join(format!("hand_landmark_{m}.onnx")),
+        &args.source.models.join(format!("palm_detection_{m}.onnx")),
+        &args.source.models.join(format!("hand_landmark_{m}.onnx")),
         RuntimeSettings {
-            intra_threads: args.threads.max(1),
+            intra_threads: args.source.threads.max(1),
             spinning: false,
             execution: Execution::Auto,
         },
     )?;
-    let mut frames = Frames::open(&args.input, args.rate)?;
+    let mut frames = Frames::open(&args.source.input, args.source.rate)?;
     let mut pipeline = HandLandmarker::new(Settings {
         max_hands: args.max_hands,
         tracking: !args.no_tracking,
         ..Settings::default()
     });
-    let core = teleopd_stages::CameraHands::new("landmarks", "offline", args.mirrored);
+    let core = teleopd_stages::CameraHands::new("landmarks", "offline", args.source.mirrored);
 
     let mut out: Box<dyn Write> = if args.output.as_os_str() == "-" {
         Box::new(std::io::stdout().lock())
@@ -327,7 +335,7 @@ pub fn run(args: LandmarksArgs) -> Result<()> {
     let mut buf = Vec::new();
     let mut result = FrameHands::default();
     let (mut n_frames, mut n_hands, mut detector_runs) = (0u64, 0u64, 0u64);
-    let limit = args.frames.unwrap_or(u64::MAX);
+    let limit = args.source.frames.unwrap_or(u64::MAX);
     while n_frames < limit {
         let Some((index, t, width, height)) = frames.next(&mut buf)? else {
             break;
@@ -340,7 +348,7 @@ pub fn run(args: LandmarksArgs) -> Result<()> {
             let (side, confidence) = core.side_of(hand);
             // A mirrored frame shows the mirror image of the hand: undo it, so
             // the file holds the operator's real hand (as `side` says).
-            let sign = if args.mirrored { -1.0 } else { 1.0 };
+            let sign = if args.source.mirrored { -1.0 } else { 1.0 };
             let points = hand
                 .world
                 .iter()
