@@ -196,7 +196,8 @@ pub fn probe(path: &Path, bytes: &[u8]) -> Result<ImageSize, ImageError> {
             let info = d
                 .info()
                 .ok_or_else(|| corrupt(path, "JPEG", "no frame header"))?;
-            checked(path, u32::from(info.width), u32::from(info.height))
+            let size = checked(path, u32::from(info.width), u32::from(info.height))?;
+            Ok(oriented_size(size, jpeg_orientation(bytes)))
         }
     }
 }
@@ -299,12 +300,125 @@ pub fn decode_rgb8(
             if n != size.rgb8_len() {
                 return Err(corrupt(path, "JPEG", "not decodable to RGB"));
             }
-            out.clear();
-            out.resize(n, 0);
-            d.decode_into(out).map_err(|e| corrupt(path, "JPEG", e))?;
-            Ok(size)
+            let orientation = jpeg_orientation(bytes);
+            if orientation <= 1 {
+                out.clear();
+                out.resize(n, 0);
+                d.decode_into(out).map_err(|e| corrupt(path, "JPEG", e))?;
+                return Ok(size);
+            }
+            scratch.clear();
+            scratch.resize(n, 0);
+            d.decode_into(scratch)
+                .map_err(|e| corrupt(path, "JPEG", e))?;
+            Ok(orient(scratch, size, orientation, out))
         }
     }
+}
+
+/// The EXIF orientation (1–8; 1 when absent or unreadable) of a JPEG: phone
+/// cameras store the sensor's rows and say in APP1 how to turn them, and
+/// viewers (and OpenCV's `imread`, which MediaPipe's users read with) show
+/// the image turned. Bounded parsing: a crafted segment gives 1.
+pub fn jpeg_orientation(bytes: &[u8]) -> u8 {
+    let be16 = |b: &[u8], i: usize| b.get(i..i + 2).map(|v| u16::from_be_bytes([v[0], v[1]]));
+    let mut i = 2; // after SOI
+    while let (Some(&0xff), Some(&marker)) = (bytes.get(i), bytes.get(i + 1)) {
+        // Start of scan or of a frame: the metadata segments are over.
+        if marker == 0xda || (0xc0..=0xcf).contains(&marker) && marker != 0xc4 && marker != 0xcc {
+            return 1;
+        }
+        let Some(len) = be16(bytes, i + 2).map(usize::from) else {
+            return 1;
+        };
+        let body = i + 4;
+        let Some(segment) = bytes.get(body..(i + 2 + len).max(body)) else {
+            return 1;
+        };
+        if marker == 0xe1 && segment.starts_with(b"Exif\0\0") {
+            return exif_orientation(&segment[6..]).unwrap_or(1);
+        }
+        i += 2 + len;
+    }
+    1
+}
+
+/// The orientation tag (0x0112) of IFD0 in a TIFF block.
+fn exif_orientation(tiff: &[u8]) -> Option<u8> {
+    let little = match tiff.get(0..2)? {
+        b"II" => true,
+        b"MM" => false,
+        _ => return None,
+    };
+    let u16_at = |i: usize| {
+        let b = tiff.get(i..i + 2)?;
+        Some(if little {
+            u16::from_le_bytes([b[0], b[1]])
+        } else {
+            u16::from_be_bytes([b[0], b[1]])
+        })
+    };
+    let u32_at = |i: usize| {
+        let b = tiff.get(i..i + 4)?;
+        let a = [b[0], b[1], b[2], b[3]];
+        Some(if little {
+            u32::from_le_bytes(a)
+        } else {
+            u32::from_be_bytes(a)
+        })
+    };
+    if u16_at(2)? != 42 {
+        return None;
+    }
+    let ifd = u32_at(4)? as usize;
+    let entries = usize::from(u16_at(ifd)?);
+    for k in 0..entries.min(512) {
+        let e = ifd + 2 + 12 * k;
+        if u16_at(e)? == 0x0112 {
+            let v = u16_at(e + 8)?;
+            return (1..=8).contains(&v).then_some(v as u8);
+        }
+    }
+    None
+}
+
+/// The size an image of `size` has once turned by EXIF `orientation`.
+pub fn oriented_size(size: ImageSize, orientation: u8) -> ImageSize {
+    if (5..=8).contains(&orientation) {
+        ImageSize {
+            width: size.height,
+            height: size.width,
+        }
+    } else {
+        size
+    }
+}
+
+/// `src` (packed RGB8 of `size`) turned by EXIF `orientation` into `out`.
+fn orient(src: &[u8], size: ImageSize, orientation: u8, out: &mut Vec<u8>) -> ImageSize {
+    let (w, h) = (size.width as usize, size.height as usize);
+    let turned = oriented_size(size, orientation);
+    let ow = turned.width as usize;
+    out.clear();
+    out.resize(src.len(), 0);
+    for y in 0..turned.height as usize {
+        for x in 0..ow {
+            // The source pixel shown at (x, y).
+            let (sx, sy) = match orientation {
+                2 => (w - 1 - x, y),
+                3 => (w - 1 - x, h - 1 - y),
+                4 => (x, h - 1 - y),
+                5 => (y, x),
+                6 => (y, h - 1 - x),
+                7 => (w - 1 - y, h - 1 - x),
+                8 => (w - 1 - y, x),
+                _ => (x, y),
+            };
+            let (d, s) = ((y * ow + x) * 3, (sy * w + sx) * 3);
+            out[d..d + 3].copy_from_slice(&src[s..s + 3]);
+        }
+    }
+    turned
 }
 
 #[cfg(test)]

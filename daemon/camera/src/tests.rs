@@ -154,3 +154,88 @@ fn the_reader_reads_files_and_names_unreadable_ones() {
         .unwrap_err();
     assert!(e.to_string().contains("gone.png"), "{e}");
 }
+
+/// `jpeg` with an APP1 Exif segment giving `orientation` right after SOI
+/// (`big_endian`: "MM" byte order, else "II").
+fn with_exif(jpeg: &[u8], orientation: u16, big_endian: bool) -> Vec<u8> {
+    let mut tiff = Vec::new();
+    let w16 = |v: u16| {
+        if big_endian {
+            v.to_be_bytes()
+        } else {
+            v.to_le_bytes()
+        }
+    };
+    let w32 = |v: u32| {
+        if big_endian {
+            v.to_be_bytes()
+        } else {
+            v.to_le_bytes()
+        }
+    };
+    tiff.extend(if big_endian { b"MM" } else { b"II" });
+    tiff.extend(w16(42));
+    tiff.extend(w32(8));
+    tiff.extend(w16(2)); // two entries: an unrelated one, then orientation
+    tiff.extend(w16(0x010f));
+    tiff.extend(w16(2));
+    tiff.extend(w32(1));
+    tiff.extend(w32(0));
+    tiff.extend(w16(0x0112));
+    tiff.extend(w16(3));
+    tiff.extend(w32(1));
+    tiff.extend(w16(orientation));
+    tiff.extend([0, 0]);
+    tiff.extend(w32(0));
+    let mut seg = b"Exif\0\0".to_vec();
+    seg.extend(tiff);
+    let mut out = vec![0xff, 0xd8, 0xff, 0xe1];
+    out.extend(((seg.len() + 2) as u16).to_be_bytes());
+    out.extend(seg);
+    out.extend(&jpeg[2..]);
+    out
+}
+
+/// Was a defect: a phone photo's EXIF orientation was ignored, so a folder of
+/// portrait photos was read sideways (OpenCV's imread, what MediaPipe's users
+/// read with, turns them). The red left half of the test image ends up on
+/// top (6: turned 90° clockwise), at the bottom (8), on the right (3, 2).
+#[test]
+fn a_jpegs_exif_orientation_is_applied() {
+    let jpeg = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/red_blue_32x16.jpg"
+    ))
+    .unwrap();
+    let red = |p: &[u8]| p[0] > 150 && p[2] < 100;
+    let blue = |p: &[u8]| p[2] > 150 && p[0] < 100;
+    for (orientation, big_endian, size, red_at, blue_at) in [
+        (6, false, (16, 32), (8, 4), (8, 27)),
+        (6, true, (16, 32), (8, 4), (8, 27)),
+        (8, false, (16, 32), (8, 27), (8, 4)),
+        (3, false, (32, 16), (27, 8), (4, 8)),
+        (2, false, (32, 16), (27, 8), (4, 8)),
+        (1, false, (32, 16), (4, 8), (27, 8)),
+    ] {
+        let bytes = with_exif(&jpeg, orientation, big_endian);
+        assert_eq!(jpeg_orientation(&bytes), orientation as u8);
+        let (s, out) = decode(&bytes).unwrap();
+        assert_eq!((s.width, s.height), size, "orientation {orientation}");
+        assert_eq!(probe(Path::new("f.jpg"), &bytes).unwrap(), s);
+        let px = |x: usize, y: usize| &out[(y * s.width as usize + x) * 3..][..3];
+        assert!(
+            red(px(red_at.0, red_at.1)),
+            "orientation {orientation}: {:?}",
+            px(red_at.0, red_at.1)
+        );
+        assert!(blue(px(blue_at.0, blue_at.1)), "orientation {orientation}");
+    }
+    // No Exif, a crafted one (offsets past the end, a bad value): as stored.
+    assert_eq!(jpeg_orientation(&jpeg), 1);
+    assert_eq!(jpeg_orientation(&with_exif(&jpeg, 99, false)), 1);
+    let mut cut = with_exif(&jpeg, 6, false);
+    cut[16] = 0xff; // IFD offset far past the segment
+    cut[17] = 0xff;
+    assert_eq!(jpeg_orientation(&cut), 1);
+    assert_eq!(jpeg_orientation(&[0xff, 0xd8, 0xff, 0xe1, 0xff, 0xff]), 1);
+}
