@@ -4,27 +4,15 @@ couplings and forward kinematics. Pure functions; the renderer's test compares M
 
 from __future__ import annotations
 
-import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-# The paper fixes both wrist joints; the labels are every other movable joint, in spec order.
-WRIST_JOINTS = ("WRJ2", "WRJ1")
-N_LABEL_JOINTS = 22
-
-
-class SpecError(ValueError):
-    """The hand spec is missing, malformed or not the 22-joint Shadow hand."""
-
-
-def default_spec_path() -> Path:
-    env = os.environ.get("TRANSDEXNET_HAND_SPEC")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parents[3] / "hand-specs" / "shadow_right.toml"
+from ..spec import N_JOINTS as N_LABEL_JOINTS
+from ..spec import WRIST_JOINTS, default_spec_path
+from ..spec import HandSpecError as SpecError
 
 
 def rpy_matrix(rpy) -> np.ndarray:
