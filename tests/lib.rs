@@ -7,6 +7,10 @@ use std::sync::OnceLock;
 
 use teleopd_hand_spec::HandSpec;
 
+/// ONNX models with the TransDexNet contract that misbehave on purpose.
+#[path = "onnx_fixture.rs"]
+pub mod onnx_fixture;
+
 /// The four shipped hand specs.
 pub const SPECS: [&str; 4] = [
     "shadow_right",

@@ -23,11 +23,13 @@ pub mod percentile;
 mod fields;
 mod frame;
 mod image_landmarks;
+mod prediction;
 mod registry;
 
 pub use fields::{Fields, Scalar, ScalarType, Visitor, joint_count};
 pub use frame::{FrameHeader, FrameProblem, PixelFormat, pixel_format};
 pub use image_landmarks::HandImageLandmarks;
+pub use prediction::{JointPrediction, crop_source};
 pub use registry::{Message, MessageVisitor, visit_messages};
 
 /// Bumped on any change to any message layout.
@@ -564,6 +566,10 @@ pub mod service {
     /// `teleop/<side>/<robot>/state` — [`super::HandState`].
     pub fn state(side: &str, robot: &str) -> String {
         format!("teleop/{side}/{robot}/state")
+    }
+    /// `teleop/<side>/<robot>/predicted` — [`super::JointPrediction`].
+    pub fn predicted(side: &str, robot: &str) -> String {
+        format!("teleop/{side}/{robot}/predicted")
     }
     /// `teleop/stage/<stage>/status` — [`super::StageStatus`].
     pub fn stage_status(stage: &str) -> String {

@@ -59,6 +59,7 @@ macro_rules! for_each_message {
             HandState,
             StageStatus,
             HandImageLandmarks,
+            JointPrediction,
         }
     };
 }

@@ -19,6 +19,7 @@ from .messages import (
     HandLandmarks,
     HandState,
     Header,
+    JointPrediction,
     JointTargets,
     LatencySummary,
     Name,
@@ -40,6 +41,7 @@ from .subscriber import (
     monotonic_ns,
     subscribe_command,
     subscribe_landmarks,
+    subscribe_predicted,
     subscribe_stage_status,
     subscribe_state,
     subscribe_targets,
@@ -49,10 +51,11 @@ from .subscriber import (
 __all__ = [
     "ALL", "LANDMARKS", "MAX_ACTUATORS", "MAX_JOINTS", "NAME_LEN", "PREFIX_ENV", "ROOT_ENV",
     "SCHEMA_VERSION", "BusError", "HandCommand", "HandLandmarks", "HandState", "Header",
-    "JointTargets", "LatencySummary", "Name", "Qos", "Received", "Registers", "StageStatus",
-    "Subscriber", "WristPose", "command_joint_names", "config", "ipc_root", "make_node", "messages",
-    "monotonic_ns", "service", "shipped_specs", "specs", "state_joint_names", "subscribe_command",
-    "subscribe_landmarks", "subscribe_stage_status", "subscribe_state", "subscribe_targets",
-    "subscribe_wrist_pose", "views",
+    "JointPrediction", "JointTargets", "LatencySummary", "Name", "Qos", "Received", "Registers",
+    "StageStatus", "Subscriber", "WristPose", "command_joint_names", "config", "ipc_root",
+    "make_node", "messages", "monotonic_ns", "service", "shipped_specs", "specs",
+    "state_joint_names", "subscribe_command", "subscribe_landmarks", "subscribe_predicted",
+    "subscribe_stage_status", "subscribe_state", "subscribe_targets", "subscribe_wrist_pose",
+    "views",
 ]
 __version__ = "0.1.0"

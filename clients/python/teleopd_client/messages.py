@@ -229,6 +229,27 @@ class HandImageLandmarks(_Message):
     ]
 
 
+class JointPrediction(_Message):
+    """One frame's raw TransDexNet output for one hand spec (teleop/<side>/<robot>/predicted)."""
+
+    _type_name = "teleopd.JointPrediction"
+    _fields_ = [
+        ("header", Header),
+        ("camera", Name),
+        ("hand_spec", Name),
+        ("frame_index", c_u64),
+        ("frame_sequence", c_u64),
+        ("side", c_u8),
+        ("valid", c_u8),
+        ("flipped", c_u8),
+        ("crop_source", c_u8),
+        ("count", c_u32),
+        ("joints", c_f64 * MAX_JOINTS),
+        ("crop", c_f64 * 5),
+        ("inference_ns", c_u64),
+    ]
+
+
 class FrameHeader(_Message):
     """The user header of a camera frame sample (teleop/camera/<name>/frames); the pixels are its payload."""
 
@@ -259,6 +280,7 @@ ALL = {
         LatencySummary,
         StageStatus,
         HandImageLandmarks,
+        JointPrediction,
         FrameHeader,
     )
 }

@@ -32,6 +32,11 @@ def state(side: str, robot: str) -> str:
     return f"teleop/{side}/{robot}/state"
 
 
+def predicted(side: str, robot: str) -> str:
+    """`teleop/<side>/<robot>/predicted` — JointPrediction."""
+    return f"teleop/{side}/{robot}/predicted"
+
+
 def stage_status(stage: str) -> str:
     """`teleop/stage/<stage>/status` — StageStatus."""
     return f"teleop/stage/{stage}/status"

@@ -344,6 +344,10 @@ def subscribe_targets(side: str, robot: str, **kw) -> Subscriber[messages.JointT
     return Subscriber(service.targets(side, robot), messages.JointTargets, **kw)
 
 
+def subscribe_predicted(side: str, robot: str, **kw) -> Subscriber[messages.JointPrediction]:
+    return Subscriber(service.predicted(side, robot), messages.JointPrediction, **kw)
+
+
 def subscribe_landmarks(side: str, **kw) -> Subscriber[messages.HandLandmarks]:
     return Subscriber(service.landmarks(side), messages.HandLandmarks, **kw)
 

@@ -67,6 +67,7 @@ def test_service_names(rust):
     assert service.targets("right", "shadow") == s["targets"]
     assert service.command("right", "shadow") == s["command"]
     assert service.state("right", "shadow") == s["state"]
+    assert service.predicted("right", "shadow") == s["predicted"]
     assert service.stage_status("hand-shadow_right") == s["stage_status"]
     assert service.camera_frames("front") == s["camera_frames"]
     assert service.camera_hands("front") == s["camera_hands"]

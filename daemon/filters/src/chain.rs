@@ -305,13 +305,21 @@ impl FilterChain {
         let step = self.timeline.classify(t);
         let (outcome, time_break) = match step {
             TimeStep::First => {
-                let outcome = match self.reset(input) {
-                    Ok(()) if out.len() == self.n => {
-                        out.copy_from_slice(&self.y[..self.n]);
-                        StepOutcome::Accepted
+                // The first input is judged like every other: one far
+                // outside the limits is refused, not clamped into a jump.
+                // A refused one is counted and the initial pose held.
+                let outcome = if out.len() != self.n {
+                    self.reject(InputRejection::WrongLength, out)
+                } else if self.out_of_range(input) {
+                    self.reject(InputRejection::OutOfRange, out)
+                } else {
+                    match self.reset(input) {
+                        Ok(()) => {
+                            out.copy_from_slice(&self.y[..self.n]);
+                            StepOutcome::Accepted
+                        }
+                        Err(r) => self.reject(r, out),
                     }
-                    Ok(()) => StepOutcome::Rejected(InputRejection::WrongLength),
-                    Err(r) => StepOutcome::Rejected(r),
                 };
                 (outcome, None)
             }
@@ -476,15 +484,19 @@ impl FilterChain {
         if input.iter().any(|x| !x.is_finite()) {
             return Err(InputRejection::NonFinite);
         }
-        let m = self.config.reject_margin;
-        if input
-            .iter()
-            .zip(&self.limits)
-            .any(|(&x, l)| x < l.lower - m || x > l.upper + m)
-        {
+        if self.out_of_range(input) {
             return Err(InputRejection::OutOfRange);
         }
         Ok(())
+    }
+
+    /// Whether a joint of `input` is beyond the reject margin of its limits.
+    fn out_of_range(&self, input: &[f64]) -> bool {
+        let m = self.config.reject_margin;
+        input
+            .iter()
+            .zip(&self.limits)
+            .any(|(&x, l)| x < l.lower - m || x > l.upper + m)
     }
 
     fn jump_to(&mut self, q: &[f64]) {

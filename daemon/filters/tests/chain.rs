@@ -652,3 +652,26 @@ fn new_validates_everything() {
     let ch = FilterChain::new(&two, &[], c, &[5.0, -5.0]).unwrap();
     assert_eq!(ch.current(), &[1.0, -1.0]);
 }
+
+/// A first input far outside the limits (a crafted first packet, a broken
+/// model's first output) is refused like any later one, and counted; it is
+/// not clamped into a jump to the limit. A good input then starts the chain.
+#[test]
+fn a_first_input_far_outside_the_limits_is_refused_not_clamped() {
+    let l = lim(-1.0, 1.0, 1.0, 10.0);
+    let mut chain = FilterChain::new(&[l, l], &[], FilterConfig::default(), &[0.0, 0.0]).unwrap();
+    let mut out = [9.0; 2];
+    let s = chain.step_at(&[50.0, 0.0], 0.0, &mut out);
+    assert_eq!(s.outcome, StepOutcome::Rejected(InputRejection::OutOfRange));
+    assert_eq!(out, [0.0, 0.0], "the initial pose is held");
+    assert_eq!(chain.counters().out_of_range, 1);
+    let s = chain.step_at(&[0.5, 0.0], 0.01, &mut out);
+    assert_eq!(s.outcome, StepOutcome::Accepted);
+    assert_eq!(out, [0.5, 0.0], "the first good input starts the chain");
+    // A non-finite first input: the initial pose, counted.
+    let mut chain = FilterChain::new(&[l, l], &[], FilterConfig::default(), &[0.25, 0.0]).unwrap();
+    let s = chain.step_at(&[f64::NAN, 0.0], 0.0, &mut out);
+    assert_eq!(s.outcome, StepOutcome::Rejected(InputRejection::NonFinite));
+    assert_eq!(out, [0.25, 0.0]);
+    assert_eq!(chain.counters().non_finite, 1);
+}

@@ -10,16 +10,18 @@
 //! allocate per message.
 
 pub mod hand;
+pub mod infer;
 pub mod ingest;
 pub mod landmarks;
 pub mod metrics;
 pub mod retarget;
 
 pub use hand::HandCore;
+pub use infer::{Crop, CropFrom, Decision, InferCore, JointRegressor};
 pub use ingest::{IngestCore, IngestOutput, Numbering, UdpCore, UdpSettings};
 pub use landmarks::{CameraHands, CameraHandsOutput};
 pub use metrics::StageMetrics;
-pub use retarget::{HandKey, RetargetCore, RetargetDrive, RetargetHand};
+pub use retarget::{HandKey, InputKind, RetargetCore, RetargetDrive, RetargetHand};
 
 /// The monotonic clock (ns) a core stamps what it publishes with, read when
 /// the message is made: the shells pass `teleopd_bus::monotonic_ns`, tests a

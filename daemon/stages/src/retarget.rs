@@ -10,8 +10,9 @@ use glam::DVec3;
 use teleopd_filters::{FilterChain, InputRejection, StepOutcome, TimeBreak};
 use teleopd_hand_spec::HandSpec;
 use teleopd_ipc_schemas::{
-    HandCommand, HandLandmarks, JointTargets, MAX_ACTUATORS, MAX_JOINTS, Name, Registers,
-    SequenceStep, command_kind, filter_outcome, sequence_step, service,
+    HandCommand, HandLandmarks, Header, JointPrediction, JointTargets, MAX_ACTUATORS, MAX_JOINTS,
+    Name, Registers, SequenceStep, command_kind, filter_outcome, joint_count, sequence_step,
+    service,
 };
 use teleopd_retarget::cross_hand::ShadowMapping;
 use teleopd_retarget::pipeline::filter_chain;
@@ -36,6 +37,9 @@ pub enum RetargetDrive {
     /// Mapped from the Shadow hand `shadow` of the same side by the
     /// TransDexNet Shadow → this-hand mapping.
     FromShadow { shadow: Box<HandSpec> },
+    /// The joints the inference stage predicts for this spec
+    /// (`teleop/<side>/<robot>/predicted`), through the filter chain.
+    Predicted,
 }
 
 /// One `[[hand]]` as the retarget core needs it (specs and models loaded).
@@ -88,6 +92,8 @@ pub const COUNTER_NAMES: [&str; 9] = [
 
 enum Drive {
     Landmarks(Box<HandPipeline>),
+    /// The inference stage's joints for this spec, filtered.
+    Predicted(Box<FilterChain>),
     /// Mapped from the Shadow hand at index `source` of the same side.
     FromShadow {
         source: usize,
@@ -145,8 +151,20 @@ fn set_bit(metrics: &mut StageMetrics, slot: usize, entry: usize, on: bool) {
     }
 }
 
+/// What drives a group of hands: one input stream and the hands it feeds
+/// (a landmark stream feeds every landmark-driven hand of its side; a
+/// prediction stream its one hand; mapped hands join their source's group).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InputKind {
+    /// `teleop/<side>/landmarks` ([`HandLandmarks`]).
+    Landmarks,
+    /// `teleop/<side>/<robot>/predicted` ([`JointPrediction`]).
+    Predicted,
+}
+
 struct SideHands {
-    landmarks_service: String,
+    kind: InputKind,
+    input_service: String,
     hands: Vec<Hand>,
     last_sequence: Option<(u32, u64)>,
 }
@@ -154,7 +172,7 @@ struct SideHands {
 /// Where one output of [`RetargetCore::on_landmarks`] goes.
 #[derive(Debug, Clone, Copy)]
 pub struct HandKey<'a> {
-    /// Index of the side in [`RetargetCore::landmark_services`].
+    /// Index of the input group in [`RetargetCore::inputs`].
     pub side: usize,
     /// Index of the hand within its side ([`RetargetCore::hand_services`]).
     pub hand: usize,
@@ -197,12 +215,36 @@ impl RetargetCore {
             };
             let side_name = spec.side.as_str();
             let robot = spec.family.clone();
-            let landmarks = service::landmarks(side_name);
-            let si = match sides.iter().position(|s| s.landmarks_service == landmarks) {
+            let (kind, input) = match &hc.drive {
+                RetargetDrive::Predicted => {
+                    (InputKind::Predicted, service::predicted(side_name, &robot))
+                }
+                RetargetDrive::FromShadow { shadow } => {
+                    // The group of the hand it maps from, whatever drives that.
+                    let group = sides
+                        .iter()
+                        .find(|g| g.hands.iter().any(|h| h.spec.name == shadow.name))
+                        .ok_or_else(|| {
+                            err(format!(
+                                "maps from {}, which is not a configured hand driven by landmarks or a model",
+                                shadow.name
+                            ))
+                        })?;
+                    (group.kind, group.input_service.clone())
+                }
+                RetargetDrive::Solve { .. } => {
+                    (InputKind::Landmarks, service::landmarks(side_name))
+                }
+            };
+            let si = match sides
+                .iter()
+                .position(|s| s.input_service == input && s.kind == kind)
+            {
                 Some(i) => i,
                 None => {
                     sides.push(SideHands {
-                        landmarks_service: landmarks,
+                        kind,
+                        input_service: input,
                         hands: Vec::new(),
                         last_sequence: None,
                     });
@@ -223,6 +265,11 @@ impl RetargetCore {
                             .map_err(|e| err(e.to_string()))?,
                     ))
                 }
+                RetargetDrive::Predicted => {
+                    let chain =
+                        filter_chain(&spec, &spec.rest_pose()).map_err(|e| err(e.to_string()))?;
+                    Drive::Predicted(Box::new(chain))
+                }
                 RetargetDrive::FromShadow { shadow } => {
                     let source = sides[si]
                         .hands
@@ -230,7 +277,7 @@ impl RetargetCore {
                         .position(|h| h.spec.name == shadow.name)
                         .ok_or_else(|| {
                             err(format!(
-                                "maps from {}, which is not a landmark-driven hand on the same side",
+                                "maps from {}, which is not a driven hand on the same side",
                                 shadow.name
                             ))
                         })?;
@@ -264,15 +311,17 @@ impl RetargetCore {
         Ok(Self { sides })
     }
 
-    /// The landmark services the core consumes, one per side (its side index).
-    pub fn landmark_services(&self) -> Vec<&str> {
+    /// The input streams the core consumes and what each carries, one per
+    /// group of hands (the index is the `side` of [`RetargetCore::on_landmarks`]
+    /// and [`RetargetCore::on_prediction`]).
+    pub fn inputs(&self) -> Vec<(&str, InputKind)> {
         self.sides
             .iter()
-            .map(|s| s.landmarks_service.as_str())
+            .map(|s| (s.input_service.as_str(), s.kind))
             .collect()
     }
 
-    /// `(targets, command)` services of each hand of side `side`.
+    /// `(targets, command)` services of each hand of group `side`.
     pub fn hand_services(&self, side: usize) -> Vec<(&str, &str)> {
         self.sides[side]
             .hands
@@ -312,11 +361,70 @@ impl RetargetCore {
         }
         s.last_sequence = Some((msg.header.source_id, msg.header.sequence));
         if msg.valid == 0 {
-            hold(side, s, msg, clock, metrics, emit);
+            hold(side, s, &msg.header, clock, metrics, emit);
         } else {
-            process(side, s, msg, clock, metrics, emit);
+            let mut points = [DVec3::ZERO; 21];
+            for (p, m) in points.iter_mut().zip(msg.points.iter()) {
+                *p = DVec3::from_array(*m);
+            }
+            process(
+                side,
+                s,
+                Input::Points(&points),
+                &msg.header,
+                clock,
+                metrics,
+                emit,
+            );
         }
     }
+
+    /// One message of a prediction stream (group `side`, an
+    /// [`InputKind::Predicted`] input): filter the predicted hand's joints
+    /// (and map the hands that follow it), or hold them for `valid == 0`.
+    pub fn on_prediction(
+        &mut self,
+        side: usize,
+        msg: &JointPrediction,
+        clock: Clock<'_>,
+        metrics: &mut StageMetrics,
+        emit: &mut dyn FnMut(HandKey<'_>, &JointTargets, &HandCommand) -> bool,
+    ) {
+        let s = &mut self.sides[side];
+        metrics.received += 1;
+        let previous = s
+            .last_sequence
+            .filter(|(src, _)| *src == msg.header.source_id)
+            .map(|(_, seq)| seq);
+        match sequence_step(previous, msg.header.sequence) {
+            SequenceStep::Gap(n) => metrics.counters[counter::SEQUENCE_GAPS] += n,
+            SequenceStep::Reset => metrics.counters[counter::SEQUENCE_RESETS] += 1,
+            SequenceStep::First | SequenceStep::Next => {}
+        }
+        s.last_sequence = Some((msg.header.source_id, msg.header.sequence));
+        if msg.valid == 0 {
+            hold(side, s, &msg.header, clock, metrics, emit);
+        } else {
+            // A wrong count reaches the filter as a wrong length: held, counted.
+            let n = joint_count(msg.count).unwrap_or(0).min(MAX_JOINTS);
+            process(
+                side,
+                s,
+                Input::Joints(&msg.joints[..n]),
+                &msg.header,
+                clock,
+                metrics,
+                emit,
+            );
+        }
+    }
+}
+
+/// One group's input for one frame.
+#[derive(Clone, Copy)]
+enum Input<'a> {
+    Points(&'a [DVec3; 21]),
+    Joints(&'a [f64]),
 }
 
 /// The source lost this frame: republish each hand's last command under the
@@ -326,7 +434,7 @@ type Emit<'e> = dyn FnMut(HandKey<'_>, &JointTargets, &HandCommand) -> bool + 'e
 fn hold(
     si: usize,
     side: &SideHands,
-    msg: &HandLandmarks,
+    msg: &Header,
     clock: Clock<'_>,
     metrics: &mut StageMetrics,
     emit: &mut Emit<'_>,
@@ -354,56 +462,71 @@ fn hold(
 fn process(
     si: usize,
     side: &mut SideHands,
-    msg: &HandLandmarks,
+    input: Input<'_>,
+    msg: &Header,
     clock: Clock<'_>,
     metrics: &mut StageMetrics,
     emit: &mut Emit<'_>,
 ) {
-    let mut points = [DVec3::ZERO; 21];
-    for (p, m) in points.iter_mut().zip(msg.points.iter()) {
-        *p = DVec3::from_array(*m);
-    }
-    let t = msg.header.capture_time_ns as f64 * 1e-9;
+    let t = msg.capture_time_ns as f64 * 1e-9;
     for i in 0..side.hands.len() {
         let start = Instant::now();
         let (hands_before, rest) = side.hands.split_at_mut(i);
         let hand = &mut rest[0];
         let n = hand.spec.dofs.len();
-        let (outcome, time_break, residual_mm, iterations, converged) = match &mut hand.drive {
-            Drive::Landmarks(p) => match p.process(&points, t) {
-                Ok(out) => {
-                    hand.q[..n].copy_from_slice(out.command);
-                    hand.raw[..n].copy_from_slice(out.raw);
-                    (
-                        out.outcome,
-                        out.time_break,
-                        out.residual_mm,
-                        out.iterations as u32,
-                        out.converged,
-                    )
+        let (outcome, time_break, residual_mm, iterations, converged) =
+            match (&mut hand.drive, input) {
+                (Drive::Landmarks(p), Input::Points(points)) => match p.process(points, t) {
+                    Ok(out) => {
+                        hand.q[..n].copy_from_slice(out.command);
+                        hand.raw[..n].copy_from_slice(out.raw);
+                        (
+                            out.outcome,
+                            out.time_break,
+                            out.residual_mm,
+                            out.iterations as u32,
+                            out.converged,
+                        )
+                    }
+                    Err(e) => {
+                        metrics.counters[counter::SOLVE_ERRORS] += 1;
+                        metrics.rejected += 1;
+                        tracing::warn!(hand = %hand.spec.name, "retarget failed: {e}");
+                        continue;
+                    }
+                },
+                (Drive::Predicted(chain), Input::Joints(joints)) => {
+                    // The model's joints are the raw values; the chain refuses a
+                    // wrong count, a non-finite or a far out-of-limit value (held).
+                    let m = joints.len().min(n);
+                    hand.raw[..n].fill(f64::NAN);
+                    hand.raw[..m].copy_from_slice(&joints[..m]);
+                    let s = chain.step_at(joints, t, &mut hand.q[..n]);
+                    (s.outcome, s.time_break, f64::NAN, 0, true)
                 }
-                Err(e) => {
-                    metrics.counters[counter::SOLVE_ERRORS] += 1;
-                    metrics.rejected += 1;
-                    tracing::warn!(hand = %hand.spec.name, "retarget failed: {e}");
+                (
+                    Drive::FromShadow {
+                        source,
+                        mapping,
+                        chain,
+                    },
+                    _,
+                ) => {
+                    let src = &hands_before[*source];
+                    let sn = src.spec.dofs.len();
+                    if mapping.map(&src.raw[..sn], &mut hand.raw[..n]).is_err() {
+                        metrics.counters[counter::SOLVE_ERRORS] += 1;
+                        continue;
+                    }
+                    let s = chain.step_at(&hand.raw[..n], t, &mut hand.q[..n]);
+                    (s.outcome, s.time_break, f64::NAN, 0, true)
+                }
+                // Groups hold one kind of input (built so in `new`).
+                (Drive::Landmarks(_), Input::Joints(_))
+                | (Drive::Predicted(_), Input::Points(_)) => {
                     continue;
                 }
-            },
-            Drive::FromShadow {
-                source,
-                mapping,
-                chain,
-            } => {
-                let src = &hands_before[*source];
-                let sn = src.spec.dofs.len();
-                if mapping.map(&src.raw[..sn], &mut hand.raw[..n]).is_err() {
-                    metrics.counters[counter::SOLVE_ERRORS] += 1;
-                    continue;
-                }
-                let s = chain.step_at(&hand.raw[..n], t, &mut hand.q[..n]);
-                (s.outcome, s.time_break, f64::NAN, 0, true)
-            }
-        };
+            };
         set_bit(metrics, counter::NO_INPUT_HANDS, hand.entry, false);
         set_bit(
             metrics,
@@ -418,7 +541,8 @@ fn process(
             }
         }
         let mut filter = outcome_byte(outcome);
-        if let Some(b) = time_break {
+        // A refused input did not resume anything: its refusal is the news.
+        if let Some(b) = time_break.filter(|_| !outcome.is_rejected()) {
             filter = filter_outcome::RESUMED_AFTER_TIME_BREAK;
             let slot = match b {
                 TimeBreak::Gap(_) => counter::TIME_GAPS,
@@ -460,7 +584,7 @@ fn process(
 fn publish(
     (side, hand_index): (usize, usize),
     hand: &Hand,
-    msg: &HandLandmarks,
+    msg: &Header,
     filter: u8,
     residual_mm: f64,
     iterations: u32,
@@ -471,7 +595,7 @@ fn publish(
     emit: &mut Emit<'_>,
 ) {
     let n = hand.spec.dofs.len();
-    let header = msg.header.forwarded(now);
+    let header = msg.forwarded(now);
     let name = Name::new(&hand.spec.name);
     let targets = JointTargets {
         header,
@@ -523,8 +647,143 @@ fn publish(
     let ok = emit(key, &targets, &command);
     if ok {
         metrics.published += 1;
-        metrics.latency_since(&msg.header, now);
+        metrics.latency_since(msg, now);
     } else {
         metrics.dropped += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(name: &str) -> HandSpec {
+        HandSpec::lookup_in(name, None).unwrap()
+    }
+
+    /// A model-driven Shadow hand and an Inspire hand mapped from it.
+    fn core() -> RetargetCore {
+        let shadow = spec("shadow_right");
+        RetargetCore::new(&[
+            RetargetHand {
+                entry: 0,
+                spec: shadow.clone(),
+                drive: RetargetDrive::Predicted,
+                speed: 1000,
+                force: 1000,
+            },
+            RetargetHand {
+                entry: 1,
+                spec: spec("inspire_right"),
+                drive: RetargetDrive::FromShadow {
+                    shadow: Box::new(shadow),
+                },
+                speed: 1000,
+                force: 1000,
+            },
+        ])
+        .unwrap()
+    }
+
+    fn prediction(seq: u64, joints: &[f64]) -> JointPrediction {
+        let mut p = JointPrediction {
+            header: Header::new(3, seq, 1_000_000_000 + seq * 33_000_000, 0),
+            valid: 1,
+            count: joints.len() as u32,
+            ..JointPrediction::default()
+        };
+        p.joints[..joints.len()].copy_from_slice(joints);
+        p
+    }
+
+    type Out = Vec<(String, JointTargets, HandCommand)>;
+
+    fn feed(core: &mut RetargetCore, msg: &JointPrediction, m: &mut StageMetrics) -> Out {
+        let mut out = Vec::new();
+        core.on_prediction(0, msg, &|| 7, m, &mut |k, t, c| {
+            out.push((k.targets_service.to_string(), *t, *c));
+            true
+        });
+        out
+    }
+
+    #[test]
+    fn a_prediction_stream_is_its_own_input_and_feeds_the_mapped_hand() {
+        let c = core();
+        assert_eq!(
+            c.inputs(),
+            [("teleop/right/shadow/predicted", InputKind::Predicted)]
+        );
+        assert_eq!(c.hand_services(0).len(), 2);
+    }
+
+    #[test]
+    fn predicted_joints_are_filtered_and_bad_ones_held_and_counted() {
+        let mut c = core();
+        let mut m = StageMetrics::new(STAGE, 0);
+        let shadow = spec("shadow_right");
+        let inspire = spec("inspire_right");
+        let mid: Vec<f64> = shadow
+            .dofs
+            .iter()
+            .map(|d| 0.5 * (d.lower + d.upper))
+            .collect();
+        for seq in 0..5 {
+            let out = feed(&mut c, &prediction(seq, &mid), &mut m);
+            assert_eq!(out.len(), 2, "Shadow and the Inspire mapped from it");
+            let (service, t, _) = &out[0];
+            assert_eq!(service, "teleop/right/shadow/targets");
+            assert_eq!(&t.raw[..mid.len()], &mid[..], "raw = the model's joints");
+            assert_eq!(t.filter, filter_outcome::ACCEPTED);
+            assert_eq!(t.header.sequence, seq);
+            let (_, _, ic) = &out[1];
+            for k in 0..inspire.actuators.len() {
+                assert!((0..=1000).contains(&ic.registers.angle[k]));
+            }
+        }
+        let held = feed(&mut c, &prediction(5, &mid), &mut m)[0].2.positions;
+        // NaN: held at the last command, counted.
+        let mut nan = mid.clone();
+        nan[3] = f64::NAN;
+        let out = feed(&mut c, &prediction(6, &nan), &mut m);
+        assert_eq!(out[0].1.filter, filter_outcome::REJECTED_NON_FINITE);
+        assert_eq!(out[0].2.positions, held);
+        // The mapped hand gets nothing new (the mapping refuses a NaN source).
+        assert!(
+            out.len() == 1 || out[1].1.filter != filter_outcome::ACCEPTED,
+            "the mapped hand does not follow a refused input"
+        );
+        assert!(
+            out.iter()
+                .all(|(_, _, c)| c.positions.iter().all(|v| v.is_finite()))
+        );
+        // Far outside a limit, and a wrong joint count: held.
+        let mut far = mid.clone();
+        far[0] = 50.0;
+        let out = feed(&mut c, &prediction(7, &far), &mut m);
+        assert_eq!(out[0].1.filter, filter_outcome::REJECTED_OUT_OF_RANGE);
+        assert_eq!(out[0].2.positions, held);
+        let out = feed(&mut c, &prediction(8, &mid[..20]), &mut m);
+        assert_eq!(out[0].1.filter, filter_outcome::REJECTED_WRONG_LENGTH);
+        assert_eq!(out[0].2.positions, held);
+        assert!(m.counters[counter::FILTER_HELD] >= 3);
+        assert_eq!(
+            m.counters[counter::HELD_HANDS] & 1,
+            1,
+            "Shadow's bit is set"
+        );
+        // No hand in the frame: held, no-input bit set.
+        let mut none = prediction(9, &mid);
+        none.valid = 0;
+        let out = feed(&mut c, &none, &mut m);
+        assert!(
+            out.iter()
+                .all(|(_, t, _)| t.filter == filter_outcome::HELD_NO_INPUT)
+        );
+        assert_eq!(out[0].2.positions, held);
+        assert_eq!(m.counters[counter::NO_INPUT_HANDS] & 0b11, 0b11);
+        // A gap in the frames' sequence is counted.
+        feed(&mut c, &prediction(12, &mid), &mut m);
+        assert_eq!(m.counters[counter::SEQUENCE_GAPS], 2);
     }
 }

@@ -37,6 +37,55 @@ pub struct Config {
     pub cameras: Vec<Spanned<CameraConfig>>,
     #[serde(default, rename = "landmarks")]
     pub landmarks: Vec<Spanned<LandmarksConfig>>,
+    #[serde(default, rename = "infer")]
+    pub infer: Vec<Spanned<InferConfig>>,
+}
+
+/// `[[infer]]`: the TransDexNet model on one camera's frames for one hand
+/// spec, a stage of its own (`infer-<spec>`) publishing the model's joints
+/// on `teleop/<side>/<robot>/predicted`; a `[[hand]]` of that spec with
+/// `source = "infer"` is driven by them through the filter chain
+/// (docs/TRANSDEXNET.md).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InferConfig {
+    /// The `[[camera]]` whose frames it reads.
+    pub camera: String,
+    /// The hand spec the model predicts (its unlocked joints, in order).
+    #[serde(default = "infer_spec_default")]
+    pub spec: String,
+    /// The exported model (`python -m transdexnet.export`).
+    pub model: PathBuf,
+    /// A fixed crop instead of the landmark stage's: left, top, width,
+    /// height in pixels (for a set-up without a detector).
+    pub region: Option<[f64; 4]>,
+    /// The frames are mirror images (default: the camera's `[[landmarks]]`
+    /// setting, else false).
+    pub mirrored: Option<bool>,
+    /// `libonnxruntime.so` (as for `[[landmarks]]`).
+    pub onnxruntime: Option<PathBuf>,
+    /// ONNX Runtime intra-op threads.
+    #[serde(default = "one")]
+    pub threads: usize,
+    #[serde(default)]
+    pub spinning: bool,
+    /// `auto` (CUDA when this ONNX Runtime has it, else CPU), `cpu` or `cuda`.
+    #[serde(default)]
+    pub execution: Execution,
+}
+
+fn infer_spec_default() -> String {
+    "shadow_right".into()
+}
+
+impl InferConfig {
+    pub fn runtime_settings(&self) -> teleopd_hand_landmarker::RuntimeSettings {
+        teleopd_hand_landmarker::RuntimeSettings {
+            intra_threads: self.threads,
+            spinning: self.spinning,
+            execution: self.execution.runtime(),
+        }
+    }
 }
 
 /// `[[landmarks]]`: MediaPipe's hand models on one camera's frames, a stage
@@ -83,7 +132,7 @@ pub struct LandmarksConfig {
     pub spinning: bool,
     /// `auto` (CUDA when this ONNX Runtime has it, else CPU), `cpu` or `cuda`.
     #[serde(default)]
-    pub execution: LandmarkExecution,
+    pub execution: Execution,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
@@ -105,11 +154,22 @@ impl LandmarkModel {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum LandmarkExecution {
+pub enum Execution {
     #[default]
     Auto,
     Cpu,
     Cuda,
+}
+
+impl Execution {
+    pub fn runtime(self) -> teleopd_hand_landmarker::Execution {
+        use teleopd_hand_landmarker::Execution as E;
+        match self {
+            Execution::Auto => E::Auto,
+            Execution::Cpu => E::Cpu,
+            Execution::Cuda => E::Cuda,
+        }
+    }
 }
 
 impl LandmarksConfig {
@@ -132,15 +192,10 @@ impl LandmarksConfig {
     }
 
     pub fn runtime_settings(&self) -> teleopd_hand_landmarker::RuntimeSettings {
-        use teleopd_hand_landmarker::Execution;
         teleopd_hand_landmarker::RuntimeSettings {
             intra_threads: self.threads,
             spinning: self.spinning,
-            execution: match self.execution {
-                LandmarkExecution::Auto => Execution::Auto,
-                LandmarkExecution::Cpu => Execution::Cpu,
-                LandmarkExecution::Cuda => Execution::Cuda,
-            },
+            execution: self.execution.runtime(),
         }
     }
 }
@@ -565,6 +620,10 @@ pub struct HandConfig {
     /// targets through the TransDexNet Shadow → this-hand mapping.
     #[serde(default)]
     pub from_shadow: Option<String>,
+    /// `landmarks` (solved from the landmarks of its side, by `mode`) or
+    /// `infer` (the joints the `[[infer]]` stage of this spec predicts).
+    #[serde(default)]
+    pub source: HandSource,
     /// Run a hand stage for this spec.
     #[serde(default = "yes")]
     pub simulate: bool,
@@ -582,6 +641,14 @@ pub struct HandConfig {
     pub speed: u16,
     #[serde(default)]
     pub sim: teleopd_hand_sim::SimConfig,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HandSource {
+    #[default]
+    Landmarks,
+    Infer,
 }
 
 fn driver_default() -> String {
@@ -841,6 +908,112 @@ fn validate_landmarks(c: &Config, loc: &Located) -> Result<()> {
     Ok(())
 }
 
+fn validate_infer(c: &Config, loc: &Located) -> Result<()> {
+    let mut seen = HashSet::new();
+    for i in &c.infer {
+        let span = i.span();
+        let ic = i.get_ref();
+        let err = |key: &str, e: &dyn std::fmt::Display| {
+            loc.err(loc.line_in(&span, key), &format!("infer.{key}"), e)
+        };
+        if !c.cameras.iter().any(|cam| cam.get_ref().name == ic.camera) {
+            return Err(err(
+                "camera",
+                &format!("no [[camera]] named {:?}", ic.camera),
+            ));
+        }
+        let spec = hand_specs::load(&ic.spec).map_err(|e| err("spec", &format!("{e:#}")))?;
+        // The stage is `infer-<spec>`, a bus `Name` (31 bytes).
+        if spec.name.len() > 25 {
+            return Err(err(
+                "spec",
+                &format!(
+                    "spec name {:?} is too long for an infer stage (at most 25 bytes)",
+                    spec.name
+                ),
+            ));
+        }
+        if !seen.insert(spec.name.clone()) {
+            return Err(err(
+                "spec",
+                &format!("spec {:?} has two [[infer]] stages", spec.name),
+            ));
+        }
+        let landmarks = c
+            .landmarks
+            .iter()
+            .map(|l| l.get_ref())
+            .find(|l| l.camera == ic.camera);
+        match (ic.region, landmarks) {
+            (None, None) => {
+                return Err(err(
+                    "camera",
+                    &format!(
+                        "camera {:?} has no [[landmarks]] to find the hand's crop: add one, or give `region = [left, top, width, height]`",
+                        ic.camera
+                    ),
+                ));
+            }
+            (Some(r), _) if !(r.iter().all(|v| v.is_finite()) && r[2] >= 1.0 && r[3] >= 1.0) => {
+                return Err(err(
+                    "region",
+                    &format!("{r:?} is not [left, top, width ≥ 1, height ≥ 1] in pixels"),
+                ));
+            }
+            _ => {}
+        }
+        if let (Some(m), Some(l)) = (ic.mirrored, landmarks)
+            && m != l.mirrored
+        {
+            return Err(err(
+                "mirrored",
+                &format!(
+                    "{m} disagrees with the [[landmarks]] of camera {:?} (mirrored = {})",
+                    ic.camera, l.mirrored
+                ),
+            ));
+        }
+        if !(1..=16).contains(&ic.threads) {
+            return Err(err(
+                "threads",
+                &format!("must be in 1..=16, got {}", ic.threads),
+            ));
+        }
+        if !ic.model.is_file() {
+            return Err(err(
+                "model",
+                &format!(
+                    "{}: no such file (python -m transdexnet.export makes one; model/shipped/transdexnet-tiny.onnx ships)",
+                    ic.model.display()
+                ),
+            ));
+        }
+        if let Some(p) = &ic.onnxruntime
+            && !p.is_file()
+        {
+            return Err(err(
+                "onnxruntime",
+                &format!("{}: no such file", p.display()),
+            ));
+        }
+    }
+    Ok(())
+}
+
+impl InferConfig {
+    /// Whether the frames are mirror images: its own setting, else the
+    /// camera's `[[landmarks]]`.
+    pub fn mirrored_in(&self, c: &Config) -> bool {
+        self.mirrored.unwrap_or_else(|| {
+            c.landmarks
+                .iter()
+                .map(|l| l.get_ref())
+                .find(|l| l.camera == self.camera)
+                .is_some_and(|l| l.mirrored)
+        })
+    }
+}
+
 fn validate(c: &Config, loc: &Located) -> Result<()> {
     // Bounds: every integer setting is turned into nanoseconds, bytes or a
     // loop count somewhere; these keep each far from overflow and from values
@@ -916,9 +1089,9 @@ fn validate(c: &Config, loc: &Located) -> Result<()> {
             ),
         ));
     }
-    if c.sources.is_empty() && c.landmarks.is_empty() {
+    if c.sources.is_empty() && c.landmarks.is_empty() && c.infer.is_empty() {
         return Err(anyhow!(
-            "{}: no [[source]] and no [[landmarks]]: nothing would drive the hands",
+            "{}: no [[source]], [[landmarks]] or [[infer]]: nothing would drive the hands",
             loc.path.display()
         ));
     }
@@ -1142,9 +1315,34 @@ fn validate(c: &Config, loc: &Located) -> Result<()> {
             .resolve(!spec.actuators.is_empty())
             .map_err(|e| loc.err(loc.line_in(&span, "sim"), "hand.sim", e))?;
     }
+    validate_infer(c, loc)?;
     for h in &c.hands {
         let span = h.span();
-        if let Some(src) = &h.get_ref().from_shadow {
+        let hc = h.get_ref();
+        if hc.source == HandSource::Infer {
+            if hc.from_shadow.is_some() {
+                return Err(loc.err(
+                    loc.line_in(&span, "source"),
+                    "hand.source",
+                    "a hand maps `from_shadow` or is driven by `source = \"infer\"`, not both",
+                ));
+            }
+            let spec_name = hand_specs::load(&hc.spec)
+                .map(|s| s.name)
+                .unwrap_or_default();
+            let found = c
+                .infer
+                .iter()
+                .any(|i| hand_specs::load(&i.get_ref().spec).is_ok_and(|s| s.name == spec_name));
+            if !found {
+                return Err(loc.err(
+                    loc.line_in(&span, "source"),
+                    "hand.source",
+                    format!("no [[infer]] predicts spec {spec_name:?} for this hand"),
+                ));
+            }
+        }
+        if let Some(src) = &hc.from_shadow {
             let found = c
                 .hands
                 .iter()

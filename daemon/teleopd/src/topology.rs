@@ -9,9 +9,9 @@ use teleopd_ipc_schemas::StageStatus;
 use teleopd_retarget::{LinearModel, Mode};
 use teleopd_stages::{RetargetDrive, RetargetHand};
 
-use crate::config::{HandConfig, Loaded};
+use crate::config::{HandConfig, HandSource, Loaded};
 use crate::hand_specs;
-use crate::stage::{camera, hand, ingest, landmarks, recorder, retarget};
+use crate::stage::{camera, hand, infer, ingest, landmarks, recorder, retarget};
 
 /// One `[[hand]]` with its spec loaded.
 #[derive(Debug, Clone)]
@@ -64,13 +64,14 @@ impl StageView {
 
 /// Every stage kind. A new kind is its module (with its `DEF`) and its
 /// entry here.
-pub const KINDS: [&StageDef; 6] = [
+pub const KINDS: [&StageDef; 7] = [
     &recorder::DEF,
     &ingest::DEF,
     &retarget::DEF,
     &hand::DEF,
     &camera::DEF,
     &landmarks::DEF,
+    &infer::DEF,
 ];
 
 /// One stage process: its kind and its argument. Also the hidden
@@ -248,7 +249,11 @@ impl Topology {
             stages.push(Stage::new(StageKind::with(&hand::DEF, &h.spec.name)));
         }
         stages.push(Stage::new(StageKind::of(&retarget::DEF)));
-        // Landmark stages read the cameras: started before them.
+        // Inference and landmark stages read the cameras: started before them.
+        for i in &loaded.config.infer {
+            let spec = load_spec(&i.get_ref().spec)?;
+            stages.push(Stage::new(StageKind::with(&infer::DEF, &spec.name)));
+        }
         for l in &loaded.config.landmarks {
             stages.push(Stage::new(StageKind::with(
                 &landmarks::DEF,
@@ -287,6 +292,7 @@ impl Topology {
             .map(|h| {
                 let c = &h.config;
                 let drive = match &c.from_shadow {
+                    None if c.source == HandSource::Infer => RetargetDrive::Predicted,
                     Some(shadow) => {
                         let shadow = self
                             .hands

@@ -10,7 +10,7 @@ use crate::topology::Topology;
 pub fn run(config: &Path) -> Result<()> {
     let loaded = Loaded::from_file(config)?;
     let stages = Topology::resolve(&loaded)?.stages;
-    // Load the landmark models now: a wrong or broken model file is an
+    // Load the landmark and TransDexNet models now: a wrong or broken model file is an
     // error here, not a stage that fails at start and is restarted.
     let mut models = Vec::new();
     for l in &loaded.config.landmarks {
@@ -26,6 +26,25 @@ pub fn run(config: &Path) -> Result<()> {
             "landmarks {}: MediaPipe {} models load and match ({} execution provider)",
             lc.camera,
             lc.model.as_str(),
+            m.provider()
+        ));
+    }
+    for i in &loaded.config.infer {
+        let ic = i.get_ref();
+        let spec = crate::hand_specs::load(&ic.spec)?;
+        let m = crate::stage::infer::load_model(ic, &spec).with_context(|| {
+            format!(
+                "{}: [[infer]] of camera {} for {}",
+                config.display(),
+                ic.camera,
+                spec.name
+            )
+        })?;
+        models.push(format!(
+            "infer {}: {} loads and drives its {} joints ({} execution provider)",
+            spec.name,
+            ic.model.display(),
+            m.joints(),
             m.provider()
         ));
     }

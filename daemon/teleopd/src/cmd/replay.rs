@@ -15,14 +15,30 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::Value;
 use teleopd_bus::{Bus, Wake, monotonic_ns};
 use teleopd_hand_spec::HandSpec;
-use teleopd_ipc_schemas::{HandCommand, HandLandmarks, JointTargets};
+use teleopd_ipc_schemas::{HandCommand, HandLandmarks, Header, JointPrediction, JointTargets};
 use teleopd_recorder::{BusMessage, ReplayOutlet, Session, SessionMessage, encode};
 
 use crate::config::Loaded;
 use crate::recorded_specs::RecordedSpecs;
 use crate::stage::metrics::StageMetrics;
 use crate::topology::Topology;
-use teleopd_stages::RetargetCore;
+use teleopd_stages::{InputKind, RetargetCore};
+
+/// One recorded input of the retarget stage.
+#[derive(Clone, Copy)]
+enum RetargetInput<'a> {
+    Landmarks(&'a HandLandmarks),
+    Predicted(&'a JointPrediction),
+}
+
+impl RetargetInput<'_> {
+    fn header(&self) -> &Header {
+        match self {
+            RetargetInput::Landmarks(l) => &l.header,
+            RetargetInput::Predicted(p) => &p.header,
+        }
+    }
+}
 
 /// How long the publishers stay up after the last message.
 const LINGER: Duration = Duration::from_millis(300);
@@ -304,10 +320,10 @@ fn rerun_retarget(a: &ReplayArgs, rec: &Session) -> Result<()> {
     for n in &notes {
         eprintln!("{n}");
     }
-    let sides: Vec<String> = core
-        .landmark_services()
+    let sides: Vec<(String, InputKind)> = core
+        .inputs()
         .into_iter()
-        .map(String::from)
+        .map(|(s, k)| (s.to_string(), k))
         .collect();
     let mut outputs: Vec<String> = Vec::new();
     for si in 0..sides.len() {
@@ -336,26 +352,34 @@ fn rerun_retarget(a: &ReplayArgs, rec: &Session) -> Result<()> {
                 .push_back(&m.msg);
         }
     }
-    // Inputs: each side's landmarks, from the first frame the live stage
-    // answered (frames before it arrived before the stage was up).
-    let mut inputs: Vec<(usize, &HandLandmarks)> = Vec::new();
+    // Inputs: each group's landmarks or predictions, from the first frame
+    // the live stage answered (frames before it arrived before the stage was up).
+    let mut inputs: Vec<(usize, RetargetInput)> = Vec::new();
     let mut skipped = 0u64;
     let mut started = vec![false; sides.len()];
     for m in &rec.messages {
-        let Some(l) = m.msg.get::<HandLandmarks>() else {
-            continue;
-        };
         let Some(si) = sides
             .iter()
-            .position(|s| *s == rec.channels[m.channel].topic)
+            .position(|(s, _)| *s == rec.channels[m.channel].topic)
         else {
             continue;
         };
+        let l = match sides[si].1 {
+            InputKind::Landmarks => match m.msg.get::<HandLandmarks>() {
+                Some(l) => RetargetInput::Landmarks(l),
+                None => continue,
+            },
+            InputKind::Predicted => match m.msg.get::<JointPrediction>() {
+                Some(p) => RetargetInput::Predicted(p),
+                None => continue,
+            },
+        };
+        let h = l.header();
         if !started[si] {
             let answered = core.hand_services(si).iter().any(|(t, c)| {
-                [t, c].iter().any(|s| {
-                    recorded.contains_key(&(s.to_string(), l.header.source_id, l.header.sequence))
-                })
+                [t, c]
+                    .iter()
+                    .any(|s| recorded.contains_key(&(s.to_string(), h.source_id, h.sequence)))
             });
             if !answered {
                 skipped += 1;
@@ -367,9 +391,13 @@ fn rerun_retarget(a: &ReplayArgs, rec: &Session) -> Result<()> {
     }
     if inputs.is_empty() {
         bail!(
-            "`{}`: no landmark messages answered by the recorded retarget stage (services {})",
+            "`{}`: no input messages answered by the recorded retarget stage (services {})",
             a.file.display(),
-            sides.join(", ")
+            sides
+                .iter()
+                .map(|(s, _)| s.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
         );
     }
 
@@ -377,12 +405,8 @@ fn rerun_retarget(a: &ReplayArgs, rec: &Session) -> Result<()> {
     let mut metrics = StageMetrics::new("replay");
     let mut first: Option<FirstDiff> = None;
     for (si, l) in &inputs {
-        core.on_landmarks(
-            *si,
-            l,
-            &monotonic_ns,
-            &mut metrics,
-            &mut |key, targets, command| {
+        let mut compare =
+            |key: teleopd_stages::HandKey<'_>, targets: &JointTargets, command: &HandCommand| {
                 for (service, out) in [
                     (key.targets_service, BusMessage::new(*targets)),
                     (key.command_service, BusMessage::new(*command)),
@@ -422,14 +446,21 @@ fn rerun_retarget(a: &ReplayArgs, rec: &Session) -> Result<()> {
                     }
                 }
                 true
-            },
-        );
+            };
+        match l {
+            RetargetInput::Landmarks(l) => {
+                core.on_landmarks(*si, l, &monotonic_ns, &mut metrics, &mut compare)
+            }
+            RetargetInput::Predicted(p) => {
+                core.on_prediction(*si, p, &monotonic_ns, &mut metrics, &mut compare)
+            }
+        }
         bar.inc(1);
     }
     bar.finish_and_clear();
 
     println!(
-        "rerun retarget on {}: {} landmark messages ({} before the live stage's first output skipped)",
+        "rerun retarget on {}: {} input messages ({} before the live stage's first output skipped)",
         a.file.display(),
         inputs.len(),
         skipped

@@ -2,6 +2,7 @@
 //! `teleopd-stages`: receive, call the core, publish.
 pub mod camera;
 pub mod hand;
+pub mod infer;
 pub mod ingest;
 pub mod landmarks;
 pub mod metrics;

@@ -180,6 +180,17 @@ pub fn services(loaded: &Loaded) -> Result<Vec<ServiceSpec>> {
             MessageKind::HandImageLandmarks,
         ));
     }
+    // An infer stage's raw model output (what `replay --rerun` checks).
+    for i in &loaded.config.infer {
+        let spec = hand_specs::load(&i.get_ref().spec)?;
+        out.push(
+            ServiceSpec::new(
+                service::predicted(spec.side.as_str(), &spec.family),
+                MessageKind::JointPrediction,
+            )
+            .with_joint_names(spec.dofs.iter().map(|d| d.name.clone()).collect()),
+        );
+    }
     if !loaded.config.landmarks.is_empty() {
         for side in ["right", "left"] {
             if !sides.contains(&side) {

@@ -1,5 +1,6 @@
 //! The retarget stage: a thin loop around [`RetargetCore`]:
-//! `teleop/<side>/landmarks` in, `teleop/<side>/<robot>/{targets,command}` out.
+//! `teleop/<side>/landmarks` (and, for model-driven hands,
+//! `teleop/<side>/<robot>/predicted`) in, `teleop/<side>/<robot>/{targets,command}` out.
 
 use std::time::Duration;
 
@@ -7,9 +8,11 @@ use anyhow::Result;
 use serde_json::json;
 use teleopd_bus::{Bus, Inlet, Outlet, Wake, Wakeable, monotonic_ns};
 use teleopd_ipc_schemas::StageStatus;
-use teleopd_ipc_schemas::{HandCommand, HandLandmarks, JointTargets, service, stage_state};
-use teleopd_stages::RetargetCore;
+use teleopd_ipc_schemas::{
+    HandCommand, HandLandmarks, JointPrediction, JointTargets, service, stage_state,
+};
 use teleopd_stages::retarget::{COUNTER_NAMES, GAUGES, STAGE, counter};
+use teleopd_stages::{HandKey, InputKind, RetargetCore};
 
 use crate::config::Loaded;
 use crate::stage::metrics::StageMetrics;
@@ -73,6 +76,12 @@ fn holding_text(held: &[serde_json::Value]) -> String {
     format!("HOLDING {}", list.join(", "))
 }
 
+/// One input stream: a side's landmarks or a spec's predicted joints.
+enum Input {
+    Landmarks(Inlet<HandLandmarks>),
+    Predicted(Inlet<JointPrediction>),
+}
+
 pub fn run(loaded: &Loaded, topology: &Topology) -> Result<()> {
     let mut bus = Bus::new(STAGE)?;
     bus.set_busy_poll(loaded.config.daemon.busy_poll);
@@ -81,10 +90,13 @@ pub fn run(loaded: &Loaded, topology: &Topology) -> Result<()> {
     let interval_ns = loaded.config.daemon.status_interval_ms * 1_000_000;
 
     let mut core = RetargetCore::new(&topology.retarget_hands()?)?;
-    let mut inlets: Vec<Inlet<HandLandmarks>> = Vec::new();
+    let mut inlets: Vec<Input> = Vec::new();
     let mut outlets: Vec<Vec<(Outlet<JointTargets>, Outlet<HandCommand>)>> = Vec::new();
-    for (si, landmarks) in core.landmark_services().into_iter().enumerate() {
-        inlets.push(bus.inlet(landmarks)?);
+    for (si, (input, kind)) in core.inputs().into_iter().enumerate() {
+        inlets.push(match kind {
+            InputKind::Landmarks => Input::Landmarks(bus.inlet(input)?),
+            InputKind::Predicted => Input::Predicted(bus.inlet(input)?),
+        });
         let mut side = Vec::new();
         for (targets, command) in core.hand_services(si) {
             side.push((bus.outlet(targets)?, bus.outlet(command)?));
@@ -94,17 +106,33 @@ pub fn run(loaded: &Loaded, topology: &Topology) -> Result<()> {
     tracing::info!(hands = core.hand_count(), "retarget stage running");
     metrics.report(&status, stage_state::RUNNING, monotonic_ns())?;
 
-    let waits: Vec<&dyn Wakeable> = inlets.iter().map(|i| i as &dyn Wakeable).collect();
+    let waits: Vec<&dyn Wakeable> = inlets
+        .iter()
+        .map(|i| match i {
+            Input::Landmarks(i) => i as &dyn Wakeable,
+            Input::Predicted(i) => i as &dyn Wakeable,
+        })
+        .collect();
     loop {
         let wake = bus.wait(&waits, Duration::from_nanos(interval_ns))?;
         // On SIGTERM the sources have already stopped: answer the frames they
         // sent before stopping, then stop.
         for (si, inlet) in inlets.iter().enumerate() {
-            while let Some(msg) = inlet.try_recv()? {
-                core.on_landmarks(si, &msg, &monotonic_ns, &mut metrics, &mut |key, t, c| {
-                    let (to, co) = &outlets[key.side][key.hand];
-                    to.send(t).is_ok() & co.send(c).is_ok()
-                });
+            let mut send = |key: HandKey<'_>, t: &JointTargets, c: &HandCommand| {
+                let (to, co) = &outlets[key.side][key.hand];
+                to.send(t).is_ok() & co.send(c).is_ok()
+            };
+            match inlet {
+                Input::Landmarks(inlet) => {
+                    while let Some(msg) = inlet.try_recv()? {
+                        core.on_landmarks(si, &msg, &monotonic_ns, &mut metrics, &mut send);
+                    }
+                }
+                Input::Predicted(inlet) => {
+                    while let Some(msg) = inlet.try_recv()? {
+                        core.on_prediction(si, &msg, &monotonic_ns, &mut metrics, &mut send);
+                    }
+                }
             }
         }
         if wake == Wake::Terminate {
