@@ -15,7 +15,9 @@ use teleopd_hand_landmarker::{
     Settings, find_onnxruntime,
 };
 use teleopd_landmarks::Side;
-use teleopd_transdexnet::{INPUT, JointModel, crop_into};
+use teleopd_ipc_schemas::{FrameHeader, Header, PixelFormat, crop_source};
+use teleopd_stages::{Crop, CropFrom, InferCore, StageMetrics};
+use teleopd_transdexnet::JointModel;
 
 use crate::cmd::landmarks::{FrameInput, Frames};
 use crate::hand_specs;
@@ -38,12 +40,7 @@ pub struct InferArgs {
 pub fn run(args: InferArgs) -> Result<()> {
     let spec =
         hand_specs::load(&args.hand).with_context(|| format!("hand spec {:?}", args.hand))?;
-    let names: Vec<&str> = spec
-        .dofs
-        .iter()
-        .filter(|d| d.locked.is_none())
-        .map(|d| d.name.as_str())
-        .collect();
+    let names = crate::stage::infer::driven_joints(&spec);
     let want_side = if spec.side.as_str() == "left" {
         Side::Left
     } else {
@@ -82,10 +79,20 @@ pub fn run(args: InferArgs) -> Result<()> {
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
+    // The stage's own core: the same crop, flip and joint order as live.
+    let mut infer = InferCore::new(
+        &spec,
+        "offline",
+        CropFrom::Landmarks,
+        args.source.mirrored,
+        model.joints(),
+    )?;
+    let mut metrics = StageMetrics::new("infer", 0);
+    let driven: Vec<usize> = (0..spec.dofs.len())
+        .filter(|&i| spec.dofs[i].locked.is_none())
+        .collect();
     let mut buf = Vec::new();
     let mut hands = FrameHands::default();
-    let mut crop = vec![0.0f32; 3 * INPUT * INPUT];
-    let mut joints = vec![0.0f64; model.joints()];
     let (mut n_frames, mut n_out, mut non_finite) = (0u64, 0u64, 0u64);
     let limit = args.source.frames.unwrap_or(u64::MAX);
     while n_frames < limit {
@@ -104,20 +111,27 @@ pub fn run(args: InferArgs) -> Result<()> {
         };
         let c = hand.crop;
         let (w, h) = (width as f64, height as f64);
-        let mut rect = PixelRect {
+        let rect = PixelRect {
             cx: c.cx * w,
             cy: c.cy * h,
             w: c.w * w,
             h: c.h * h,
             rotation: c.rotation,
         };
-        if args.source.mirrored {
-            // The model was trained on unmirrored hands: a negative width
-            // samples the crop's rows right to left (flipped in its own axes).
-            rect.w = -rect.w;
-        }
-        crop_into(&view, rect, &mut crop);
-        model.run(&crop, &mut joints)?;
+        let header = FrameHeader::packed(
+            Header::new(0, index, (t.max(0.0) * 1e9) as u64, 0),
+            width as u32,
+            height as u32,
+            PixelFormat::Rgb8,
+        );
+        let crop = Crop {
+            rect,
+            source: crop_source::LANDMARKS,
+        };
+        let Some(p) = infer.run(&header, &view, crop, &mut model, &|| 0, &mut metrics) else {
+            bail!("frame {index}: the model failed to run");
+        };
+        let joints: Vec<f64> = driven.iter().map(|&i| p.joints[i]).collect();
         let finite = joints.iter().all(|v| v.is_finite());
         if !finite {
             non_finite += 1;
