@@ -9,15 +9,22 @@
 # (config/camera-video.toml: the shipped video of a real hand → camera →
 # MediaPipe's hand models → retarget → the two hands, recorded); it first sets
 # up ONNX Runtime (.venv) and the models (scripts/hand-models.sh), once.
+# `scripts/demo.sh transdexnet [ARGS]`: the same video through the TransDexNet
+# model instead of retargeting (config/camera-transdexnet.toml: landmarks for
+# the crop → the shipped tiny model → filters → the two hands, recorded).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # Debian packages the build needs (libclang-dev: the V4L2 bindings) and
 # FFmpeg (video files); quick when present.
 scripts/system-deps.sh
-if [ "${1:-}" = camera ]; then
-  shift
-  scripts/python-env.sh
-  set -- --config config/camera-video.toml "$@"
-fi
+case "${1:-}" in
+  camera | transdexnet)
+    config=config/camera-video.toml
+    [ "$1" = transdexnet ] && config=config/camera-transdexnet.toml
+    shift
+    scripts/python-env.sh
+    set -- --config "$config" "$@"
+    ;;
+esac
 cargo build --release --locked -p teleopd
 exec target/release/teleopd run "$@"
