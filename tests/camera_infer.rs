@@ -381,3 +381,51 @@ fn a_killed_infer_stage_takes_the_hands_to_safety_and_is_restarted() {
     let doc = d.wait_all_up(STAGES);
     assert!(field(&doc, "infer-shadow_right", "restarts") >= 1);
 }
+
+/// A recording of the model-driven pipeline holds the model's raw joints,
+/// and `teleopd replay --rerun retarget` reproduces every Shadow and Inspire
+/// target and command from them bit for bit.
+#[test]
+fn a_recorded_model_run_reruns_retarget_bit_for_bit() {
+    let _g = serial();
+    let text = config(&shipped_model(), 100).replace(
+        "[recorder]\nenabled = false\n",
+        "[recorder]\nenabled = true\ndir = \"sessions\"\nframes = \"jpeg\"\n",
+    );
+    let mut d = Daemon::start(&unique_prefix("inferrec"), Some(&text));
+    d.wait_all_up(STAGES + 1);
+    d.wait_status("predictions flowing", Duration::from_secs(60), |doc| {
+        stage(doc, "retarget")["published"]
+            .as_u64()
+            .is_some_and(|n| n >= 60)
+    });
+    let (exit, _) = d
+        .stop_with(Signal::SIGTERM, Duration::from_secs(10))
+        .expect("teleopd run stops on SIGTERM");
+    assert!(exit.success(), "{exit}\n{}", d.stderr());
+    let files = recordings(&d.dir.path().join("sessions"));
+    assert_eq!(files.len(), 1, "{files:?}");
+    let o = Command::new(teleopd_bin())
+        .args(["inspect", "--json"])
+        .arg(&files[0])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", output_text(&o));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let predicted = doc["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["topic"] == "teleop/right/shadow/predicted")
+        .unwrap_or_else(|| panic!("no prediction channel: {doc}"));
+    assert!(predicted["messages"].as_u64().unwrap() > 10, "{predicted}");
+    let o = Command::new(teleopd_bin())
+        .args(["replay", "--rerun", "retarget"])
+        .arg(&files[0])
+        .output()
+        .unwrap();
+    let text = output_text(&o);
+    assert!(o.status.success(), "{text}");
+    assert!(text.contains("bit-identical"), "{text}");
+    assert!(text.contains("teleop/right/inspire/command"), "{text}");
+}
