@@ -14,8 +14,8 @@ use teleopd_hand_landmarker::{
     Execution, FrameHands, HandLandmarker, OnnxHandModels, PixelRect, RgbView, RuntimeSettings,
     Settings, find_onnxruntime,
 };
-use teleopd_landmarks::Side;
 use teleopd_ipc_schemas::{FrameHeader, Header, PixelFormat, crop_source};
+use teleopd_landmarks::Side;
 use teleopd_stages::{Crop, CropFrom, InferCore, StageMetrics};
 use teleopd_transdexnet::JointModel;
 
