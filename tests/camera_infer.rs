@@ -382,15 +382,17 @@ fn a_killed_infer_stage_takes_the_hands_to_safety_and_is_restarted() {
     assert!(field(&doc, "infer-shadow_right", "restarts") >= 1);
 }
 
-/// A recording of the model-driven pipeline holds the model's raw joints,
-/// and `teleopd replay --rerun retarget` reproduces every Shadow and Inspire
-/// target and command from them bit for bit.
+/// A recording of the model-driven pipeline holds the model's raw joints
+/// and the frames: `teleopd replay --rerun infer` runs the model again on
+/// the recorded frames with the recorded crops and gets the same joints bit
+/// for bit, and `--rerun retarget` reproduces every Shadow and Inspire
+/// target and command from them.
 #[test]
-fn a_recorded_model_run_reruns_retarget_bit_for_bit() {
+fn a_recorded_model_run_reruns_infer_and_retarget_bit_for_bit() {
     let _g = serial();
     let text = config(&shipped_model(), 100).replace(
         "[recorder]\nenabled = false\n",
-        "[recorder]\nenabled = true\ndir = \"sessions\"\nframes = \"jpeg\"\n",
+        "[recorder]\nenabled = true\ndir = \"sessions\"\nframes = \"raw\"\n",
     );
     let mut d = Daemon::start(&unique_prefix("inferrec"), Some(&text));
     d.wait_all_up(STAGES + 1);
@@ -428,4 +430,23 @@ fn a_recorded_model_run_reruns_retarget_bit_for_bit() {
     assert!(o.status.success(), "{text}");
     assert!(text.contains("bit-identical"), "{text}");
     assert!(text.contains("teleop/right/inspire/command"), "{text}");
+    let o = Command::new(teleopd_bin())
+        .args(["replay", "--rerun", "infer"])
+        .arg(&files[0])
+        .output()
+        .unwrap();
+    let text = output_text(&o);
+    assert!(o.status.success(), "{text}");
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("rerun infer shadow_right"))
+        .unwrap_or_else(|| panic!("{text}"));
+    let number = |key: &str| -> u64 {
+        let rest = &line[line.find(key).unwrap_or_else(|| panic!("{key}: {line}")) + key.len()..];
+        rest.split_whitespace().next().unwrap().parse().unwrap()
+    };
+    eprintln!("{text}");
+    assert!(number("  rerun ") >= 10, "{line}");
+    assert_eq!(number("  rerun "), number("bit-identical "), "{text}");
+    assert_eq!(number("  differ "), 0, "{text}");
 }

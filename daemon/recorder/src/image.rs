@@ -366,3 +366,227 @@ mod tests {
         }
     }
 }
+
+/// A camera frame read back from a recording (`foxglove.RawImage` or
+/// `foxglove.CompressedImage`), borrowing the file's bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RecordedImage<'a> {
+    /// The message's timestamp, on the file's clock.
+    pub timestamp_ns: u64,
+    /// RawImage: width, height, row bytes and encoding (`rgb8`, …); zero and
+    /// empty for a compressed frame (the sizes are in its data).
+    pub width: u32,
+    pub height: u32,
+    pub step: u32,
+    pub encoding: &'a str,
+    /// CompressedImage: `jpeg`, `png`; empty for a raw frame.
+    pub format: &'a str,
+    pub data: &'a [u8],
+}
+
+/// Why recorded image bytes could not be read.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ImageReadError {
+    #[error("truncated protobuf at byte {0}")]
+    Truncated(usize),
+    #[error("protobuf wire type {wire} of field {field} is not one this message uses")]
+    WireType { field: u64, wire: u64 },
+    #[error("field {0} is not UTF-8")]
+    NotUtf8(u64),
+    #[error("a raw {width}×{height} frame of step {step} needs {needed} bytes, has {len}")]
+    Size {
+        width: u32,
+        height: u32,
+        step: u32,
+        needed: u64,
+        len: usize,
+    },
+}
+
+struct PbReader<'a> {
+    b: &'a [u8],
+    pos: usize,
+}
+
+impl<'a> PbReader<'a> {
+    fn varint(&mut self) -> Result<u64, ImageReadError> {
+        let mut v = 0u64;
+        for shift in (0..64).step_by(7) {
+            let byte = *self
+                .b
+                .get(self.pos)
+                .ok_or(ImageReadError::Truncated(self.pos))?;
+            self.pos += 1;
+            v |= u64::from(byte & 0x7f) << shift;
+            if byte & 0x80 == 0 {
+                return Ok(v);
+            }
+        }
+        Err(ImageReadError::Truncated(self.pos))
+    }
+    fn take(&mut self, n: u64) -> Result<&'a [u8], ImageReadError> {
+        let end = usize::try_from(n)
+            .ok()
+            .and_then(|n| self.pos.checked_add(n))
+            .filter(|&e| e <= self.b.len())
+            .ok_or(ImageReadError::Truncated(self.pos))?;
+        let s = &self.b[self.pos..end];
+        self.pos = end;
+        Ok(s)
+    }
+    /// The next field: number, wire type, and its value (a varint or fixed32
+    /// as a number, a length-delimited field as bytes).
+    fn field(&mut self) -> Result<Option<(u64, PbValue<'a>)>, ImageReadError> {
+        if self.pos >= self.b.len() {
+            return Ok(None);
+        }
+        let key = self.varint()?;
+        let (field, wire) = (key >> 3, key & 7);
+        let v = match wire {
+            0 => PbValue::Int(self.varint()?),
+            2 => {
+                let n = self.varint()?;
+                PbValue::Bytes(self.take(n)?)
+            }
+            5 => {
+                let b = self.take(4)?;
+                PbValue::Int(u64::from(u32::from_le_bytes([b[0], b[1], b[2], b[3]])))
+            }
+            1 => {
+                let b = self.take(8)?;
+                PbValue::Int(u64::from_le_bytes(b.try_into().expect("8 bytes")))
+            }
+            _ => return Err(ImageReadError::WireType { field, wire }),
+        };
+        Ok(Some((field, v)))
+    }
+}
+
+enum PbValue<'a> {
+    Int(u64),
+    Bytes(&'a [u8]),
+}
+
+fn text(field: u64, b: &[u8]) -> Result<&str, ImageReadError> {
+    std::str::from_utf8(b).map_err(|_| ImageReadError::NotUtf8(field))
+}
+
+fn timestamp(b: &[u8]) -> Result<u64, ImageReadError> {
+    let mut r = PbReader { b, pos: 0 };
+    let (mut sec, mut nsec) = (0u64, 0u64);
+    while let Some((f, v)) = r.field()? {
+        match (f, v) {
+            (1, PbValue::Int(s)) => sec = s,
+            (2, PbValue::Int(n)) => nsec = n,
+            _ => {}
+        }
+    }
+    Ok(sec.saturating_mul(1_000_000_000).saturating_add(nsec))
+}
+
+/// Reads a recorded frame message; `compressed` for a
+/// `foxglove.CompressedImage` channel, else `foxglove.RawImage`. Every
+/// length is checked; a raw frame's data must hold `height × step` bytes.
+pub fn read_image(bytes: &[u8], compressed: bool) -> Result<RecordedImage<'_>, ImageReadError> {
+    let mut r = PbReader { b: bytes, pos: 0 };
+    let mut img = RecordedImage {
+        timestamp_ns: 0,
+        width: 0,
+        height: 0,
+        step: 0,
+        encoding: "",
+        format: "",
+        data: &[],
+    };
+    while let Some((f, v)) = r.field()? {
+        match (compressed, f, v) {
+            (_, 1, PbValue::Bytes(b)) => img.timestamp_ns = timestamp(b)?,
+            (false, 2, PbValue::Int(v)) => img.width = v as u32,
+            (false, 3, PbValue::Int(v)) => img.height = v as u32,
+            (false, 4, PbValue::Bytes(b)) => img.encoding = text(f, b)?,
+            (false, 5, PbValue::Int(v)) => img.step = v as u32,
+            (false, 6, PbValue::Bytes(b)) | (true, 2, PbValue::Bytes(b)) => img.data = b,
+            (true, 3, PbValue::Bytes(b)) => img.format = text(f, b)?,
+            _ => {}
+        }
+    }
+    if !compressed {
+        let needed = u64::from(img.height) * u64::from(img.step);
+        if (img.data.len() as u64) < needed {
+            return Err(ImageReadError::Size {
+                width: img.width,
+                height: img.height,
+                step: img.step,
+                needed,
+                len: img.data.len(),
+            });
+        }
+    }
+    Ok(img)
+}
+
+#[cfg(test)]
+mod read_tests {
+    use super::*;
+
+    fn info() -> ImageInfo<'static> {
+        ImageInfo {
+            sequence: 3,
+            capture_time_ns: 5_000_000_123,
+            frame_id: "cam",
+            width: 2,
+            height: 2,
+            encoding: "rgb8",
+            step: 6,
+        }
+    }
+
+    #[test]
+    fn recorded_frames_read_back_as_written() {
+        let px: Vec<u8> = (0..12).collect();
+        let mut buf = Vec::new();
+        raw_image(&info(), &px, &mut buf);
+        let img = read_image(&buf, false).unwrap();
+        assert_eq!(
+            (
+                img.timestamp_ns,
+                img.width,
+                img.height,
+                img.step,
+                img.encoding
+            ),
+            (5_000_000_123, 2, 2, 6, "rgb8")
+        );
+        assert_eq!(img.data, &px[..]);
+        compressed_image(&info(), "jpeg", b"\xff\xd8\xffdata", &mut buf);
+        let img = read_image(&buf, true).unwrap();
+        assert_eq!((img.format, img.data), ("jpeg", &b"\xff\xd8\xffdata"[..]));
+        assert_eq!(img.timestamp_ns, 5_000_000_123);
+    }
+
+    #[test]
+    fn crafted_frames_are_refused_with_the_reason() {
+        let px: Vec<u8> = (0..12).collect();
+        let mut buf = Vec::new();
+        raw_image(&info(), &px, &mut buf);
+        for cut in [1, buf.len() / 2, buf.len() - 1] {
+            assert!(read_image(&buf[..cut], false).is_err(), "cut at {cut}");
+        }
+        // Fewer pixels than the size says.
+        raw_image(&info(), &px[..8], &mut buf);
+        assert!(matches!(
+            read_image(&buf, false),
+            Err(ImageReadError::Size {
+                needed: 12,
+                len: 8,
+                ..
+            })
+        ));
+        // A length beyond the end, and an unknown wire type.
+        assert!(read_image(&[0x0a, 0xff, 0xff, 0x03], false).is_err());
+        assert!(matches!(
+            read_image(&[0x0b], false),
+            Err(ImageReadError::WireType { .. })
+        ));
+    }
+}

@@ -37,7 +37,9 @@ mod session;
 pub mod time_base;
 
 pub use codec::{DecodeError, decode, encode, encode_into, json_schema};
-pub use image::{IMAGE_HEADROOM, ImageBuffer, ImageInfo};
+pub use image::{
+    IMAGE_HEADROOM, ImageBuffer, ImageInfo, ImageReadError, RecordedImage, read_image,
+};
 pub use inspect::{ChannelInfo, InspectError, Inspection, RecoverReport, inspect, recover};
 pub use kind::{BusMessage, MessageKind};
 pub use recorder::{
@@ -47,7 +49,8 @@ pub use recorder::{
 pub use replay::{ReplayOutlet, replayed};
 pub use run::{Discovery, RecorderStatus, RunError, run_recorder};
 pub use session::{
-    Session, SessionChannel, SessionError, SessionMessage, read_session, read_session_with,
+    ImageRecord, Session, SessionChannel, SessionError, SessionMessage, for_each_image,
+    read_session, read_session_with,
 };
 pub use teleopd_ipc_schemas::Message;
 pub use time_base::TimeBase;

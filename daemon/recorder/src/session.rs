@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 use crate::codec::DecodeError;
 use crate::file_reader::{self, FileRecord};
+use crate::image::{ImageReadError, RecordedImage, read_image};
 use crate::inspect::{InspectError, inspect_bytes, read};
 use crate::kind::{BusMessage, MessageKind};
 use crate::time_base::TimeBase;
@@ -25,6 +26,92 @@ pub enum SessionError {
         schema: &'static str,
         source: DecodeError,
     },
+    #[error("`{path}`: frame at log time {log_time} on {topic}: {source}")]
+    BadImage {
+        path: PathBuf,
+        log_time: u64,
+        topic: String,
+        source: ImageReadError,
+    },
+}
+
+/// A recorded camera frame of [`for_each_image`].
+#[derive(Debug, Clone, Copy)]
+pub struct ImageRecord<'a> {
+    /// The MCAP message sequence (the frame's bus sequence, low 32 bits).
+    pub sequence: u32,
+    pub log_time: u64,
+    pub image: RecordedImage<'a>,
+}
+
+/// Every recorded frame on `topic` (`foxglove.RawImage` or
+/// `foxglove.CompressedImage` channels), in file order, to `visit` (which
+/// returns false to stop). The file is checked as by [`read_session`].
+pub fn for_each_image(
+    path: &Path,
+    topic: &str,
+    mut visit: impl FnMut(ImageRecord<'_>) -> bool,
+) -> Result<(), SessionError> {
+    use crate::image::{COMPRESSED_IMAGE_SCHEMA_NAME, RAW_IMAGE_SCHEMA_NAME};
+    let buf = read(path)?;
+    inspect_bytes(path, &buf)?;
+    let mut schemas: HashMap<u16, bool> = HashMap::new(); // id → compressed
+    let mut channels: HashMap<u16, bool> = HashMap::new();
+    let mut bad = None;
+    file_reader::scan(&buf, |r| {
+        match r {
+            FileRecord::Schema { id, name, .. }
+                if name == RAW_IMAGE_SCHEMA_NAME || name == COMPRESSED_IMAGE_SCHEMA_NAME =>
+            {
+                schemas.insert(id, name == COMPRESSED_IMAGE_SCHEMA_NAME);
+            }
+            FileRecord::Channel {
+                id,
+                schema_id,
+                topic: t,
+                ..
+            } if t == topic => {
+                if let Some(&compressed) = schemas.get(&schema_id) {
+                    channels.insert(id, compressed);
+                }
+            }
+            FileRecord::Message {
+                channel_id,
+                sequence,
+                log_time,
+                data,
+                ..
+            } => {
+                let Some(&compressed) = channels.get(&channel_id) else {
+                    return true;
+                };
+                match read_image(data, compressed) {
+                    Ok(image) => {
+                        return visit(ImageRecord {
+                            sequence,
+                            log_time,
+                            image,
+                        });
+                    }
+                    Err(source) => {
+                        bad = Some(SessionError::BadImage {
+                            path: path.to_path_buf(),
+                            log_time,
+                            topic: topic.to_string(),
+                            source,
+                        });
+                        return false;
+                    }
+                }
+            }
+            _ => {}
+        }
+        true
+    });
+    match bad {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
 }
 
 /// A recorded message: when the recorder received it, on which channel.

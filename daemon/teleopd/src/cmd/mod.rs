@@ -6,5 +6,6 @@ pub mod landmarks;
 pub mod plot;
 pub mod recording;
 pub mod replay;
+pub mod rerun_infer;
 pub mod retarget;
 pub mod specs;

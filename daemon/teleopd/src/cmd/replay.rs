@@ -71,6 +71,8 @@ pub struct ReplayArgs {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Rerun {
     Retarget,
+    /// Each `[[infer]]` model on the recorded frames (docs/INFER.md).
+    Infer,
 }
 
 fn load(path: &Path) -> Result<Session> {
@@ -94,6 +96,20 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     let rec = load(&a.file)?;
     match a.rerun {
         Some(Rerun::Retarget) => rerun_retarget(&a, &rec),
+        Some(Rerun::Infer) => {
+            let loaded = rerun_config(&a, &rec)?;
+            let mut notes = Vec::new();
+            let r = crate::cmd::rerun_infer::rerun_infer(
+                &a.file,
+                &rec,
+                &loaded,
+                &mut spec_loader(&rec, &mut notes),
+            );
+            for n in &notes {
+                eprintln!("{n}");
+            }
+            r
+        }
         None => publish_all(&a, &rec),
     }
 }
@@ -300,8 +316,9 @@ fn normalised(msg: &BusMessage) -> Vec<u8> {
     }
 }
 
-fn rerun_retarget(a: &ReplayArgs, rec: &Session) -> Result<()> {
-    let loaded = match &a.config {
+/// The config of a rerun: `--config`, else the recorded one.
+fn rerun_config(a: &ReplayArgs, rec: &Session) -> Result<Loaded> {
+    Ok(match &a.config {
         Some(p) => Loaded::from_file(p)?,
         None => {
             let text = rec.config_text.clone().with_context(|| {
@@ -313,7 +330,11 @@ fn rerun_retarget(a: &ReplayArgs, rec: &Session) -> Result<()> {
             Loaded::parse(text, Path::new("<recorded teleopd.toml>"))
                 .context("the recorded config (attachment teleopd.toml)")?
         }
-    };
+    })
+}
+
+fn rerun_retarget(a: &ReplayArgs, rec: &Session) -> Result<()> {
+    let loaded = rerun_config(a, rec)?;
     let mut notes = Vec::new();
     let topology = Topology::resolve_with(&loaded, &mut spec_loader(rec, &mut notes))?;
     let mut core = RetargetCore::new(&topology.retarget_hands()?)?;
