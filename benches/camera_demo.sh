@@ -17,20 +17,30 @@
 #
 #   benches/camera_demo.sh [SECONDS=150] [CPU_SECONDS=20]     (≈ SECONDS + build)
 #   MODEL=lite benches/camera_demo.sh                          the lite models
+#   CONFIG=config/camera-transdexnet.toml INFER_MODEL=M.onnx benches/camera_demo.sh
+#       another demo config; INFER_MODEL swaps its [[infer]] model (benches/infer_demo.sh)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SECONDS_RUN=${1:-150}
 CPU_S=${2:-20}
 MODEL=${MODEL:-full}
+CONFIG=${CONFIG:-config/camera-video.toml}
+INFER_MODEL=${INFER_MODEL:-}
+SWAP=()
+if [[ -n $INFER_MODEL ]]; then
+    [[ -f $INFER_MODEL ]] || { echo "INFER_MODEL $INFER_MODEL: no such file" >&2; exit 1; }
+    grep -q '^model = "[^"]*\.onnx"' "$CONFIG" || { echo "$CONFIG has no ONNX model line" >&2; exit 1; }
+    SWAP=(-e "s|^model = \"[^\"]*\.onnx\"|model = \"$(realpath "$INFER_MODEL")\"|")
+fi
 cargo build --release -p teleopd --quiet
 BIN=$PWD/target/release/teleopd
 WORK=$(mktemp -d /tmp/teleopd-camera-demo.XXXXXX)
 trap 'rm -rf "$WORK"' EXIT
 mkdir -p "$WORK/run"
 sed -e "s|^dir = \"sessions\"|dir = \"$WORK/sessions\"|" \
-    -e "s|^model = \"full\"|model = \"$MODEL\"|" config/camera-video.toml > "$WORK/config.toml"
+    -e "s|^model = \"full\"|model = \"$MODEL\"|" "${SWAP[@]}" "$CONFIG" > "$WORK/config.toml"
 export TELEOPD_IPC_PREFIX="camdemo$$" TELEOPD_RUNTIME_DIR="$WORK/run"
-echo "camera demo: $SECONDS_RUN s, model $MODEL, nproc $(nproc), load $(cut -d' ' -f1-3 /proc/loadavg)" >&2
+echo "camera demo: $CONFIG, $SECONDS_RUN s, landmark model $MODEL${INFER_MODEL:+, infer model $INFER_MODEL}, nproc $(nproc), load $(cut -d' ' -f1-3 /proc/loadavg)" >&2
 "$BIN" run --config "$WORK/config.toml" --duration "$SECONDS_RUN" --quiet > "$WORK/log" 2>&1 &
 DAEMON=$!
 
@@ -96,6 +106,11 @@ for s in d["stages"]:
         c = s["counters"]
         print(f"|   ({s['name']}: frames {c.get('frames')}, skipped {c.get('skipped_frames')}, "
               f"detector runs {c.get('detector_runs')}, tracking resets {c.get('tracking_resets')}) | | | |")
+    if s["name"].startswith("infer-"):
+        c = s["counters"]
+        print(f"|   ({s['name']}: inferred {c.get('inferred')}, skipped {c.get('skipped_frames')}, "
+              f"no hand {c.get('no_hand')}, model errors {c.get('model_errors')}, "
+              f"non-finite {c.get('non_finite')}) | | | |")
 print()
 print(f"CPU over {dt:.1f} s (share of one core), load average {load0} → {load1}; at the status read {load2}:")
 print("| process | CPU % |")
