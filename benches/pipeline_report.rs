@@ -557,6 +557,7 @@ impl Retarget {
         let hand = RetargetHand {
             entry: 0,
             spec: spec.clone(),
+            robot: spec.family.clone(),
             drive: RetargetDrive::Solve {
                 mode: Mode::Vector,
                 free_wrist: false,

@@ -450,3 +450,61 @@ fn a_recorded_model_run_reruns_infer_and_retarget_bit_for_bit() {
     assert_eq!(number("  rerun "), number("bit-identical "), "{text}");
     assert_eq!(number("  differ "), 0, "{text}");
 }
+
+/// HandIK and the model side by side on one camera (the layout of
+/// config/camera-compare.toml): two simulated Shadow hands of one spec, told
+/// apart by `name`, each driven by its own path from the same frames.
+#[test]
+fn handik_and_the_model_drive_two_shadow_hands_side_by_side() {
+    let _g = serial();
+    let text = config(&shipped_model(), 100).replace(
+        "[[hand]]\nspec = \"shadow_right\"\nsource = \"infer\"\n",
+        "[[hand]]\nspec = \"shadow_right\"\nmode = \"vector\"\n\n\
+         [[hand]]\nspec = \"shadow_right\"\nname = \"shadow_model\"\nsource = \"infer\"\n",
+    );
+    assert!(text.contains("shadow_model"));
+    let prefix = unique_prefix("infercmp");
+    let mut d = Daemon::start(&prefix, Some(&text));
+    d.wait_all_up(STAGES + 1);
+    let bus = observer(&prefix);
+    let handik: Inlet<JointTargets> = bus.inlet(&service::targets("right", "shadow")).unwrap();
+    let model: Inlet<JointTargets> = bus
+        .inlet(&service::targets("right", "shadow_model"))
+        .unwrap();
+    let states: Inlet<HandState> = bus.inlet(&service::state("right", "shadow_model")).unwrap();
+    let (mut a, mut b, mut s) = (Vec::new(), Vec::new(), Vec::new());
+    let end = Instant::now() + Duration::from_secs(60);
+    while Instant::now() < end && (a.len() < 30 || b.len() < 30) {
+        std::thread::sleep(Duration::from_millis(20));
+        drain(&handik, &mut a);
+        drain(&model, &mut b);
+        drain(&states, &mut s);
+    }
+    assert!(
+        a.len() >= 30 && b.len() >= 30,
+        "HandIK {} targets, model {}\n{}",
+        a.len(),
+        b.len(),
+        d.stderr()
+    );
+    // Both from the same camera frames: capture times in common.
+    let common = b
+        .iter()
+        .filter(|t| {
+            a.iter()
+                .any(|u| u.header.capture_time_ns == t.header.capture_time_ns)
+        })
+        .count();
+    assert!(common >= 10, "{common} frames seen by both paths");
+    // The HandIK hand solves (iterations), the model hand does not.
+    assert!(a.iter().any(|t| t.iterations > 0));
+    assert!(b.iter().all(|t| t.iterations == 0));
+    assert!(
+        s.iter()
+            .rev()
+            .take(10)
+            .all(|m| m.watchdog == watchdog::ACTIVE)
+    );
+    let doc = d.wait_all_up(STAGES + 1);
+    assert!(field(&doc, "hand-shadow_model", "published") > 0);
+}

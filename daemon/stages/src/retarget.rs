@@ -36,7 +36,11 @@ pub enum RetargetDrive {
     },
     /// Mapped from the Shadow hand `shadow` of the same side by the
     /// TransDexNet Shadow → this-hand mapping.
-    FromShadow { shadow: Box<HandSpec> },
+    FromShadow {
+        shadow: Box<HandSpec>,
+        /// The `[[hand]]` entry of that Shadow hand.
+        source_entry: usize,
+    },
     /// The joints the inference stage predicts for this spec
     /// (`teleop/<side>/<robot>/predicted`), through the filter chain.
     Predicted,
@@ -48,6 +52,9 @@ pub struct RetargetHand {
     /// Index of its `[[hand]]` entry (the bit of the held-hand gauges).
     pub entry: usize,
     pub spec: HandSpec,
+    /// The `<robot>` of its `teleop/<side>/<robot>/…` services (the spec's
+    /// family, or the hand's own name).
+    pub robot: String,
     pub drive: RetargetDrive,
     /// SPEED_SET / FORCE_SET of register commands.
     pub speed: u16,
@@ -214,16 +221,21 @@ impl RetargetCore {
                 message,
             };
             let side_name = spec.side.as_str();
-            let robot = spec.family.clone();
+            let robot = hc.robot.clone();
             let (kind, input) = match &hc.drive {
-                RetargetDrive::Predicted => {
-                    (InputKind::Predicted, service::predicted(side_name, &robot))
-                }
-                RetargetDrive::FromShadow { shadow } => {
+                // The infer stage of the spec publishes under the spec's family.
+                RetargetDrive::Predicted => (
+                    InputKind::Predicted,
+                    service::predicted(side_name, &spec.family),
+                ),
+                RetargetDrive::FromShadow {
+                    shadow,
+                    source_entry,
+                } => {
                     // The group of the hand it maps from, whatever drives that.
                     let group = sides
                         .iter()
-                        .find(|g| g.hands.iter().any(|h| h.spec.name == shadow.name))
+                        .find(|g| g.hands.iter().any(|h| h.entry == *source_entry))
                         .ok_or_else(|| {
                             err(format!(
                                 "maps from {}, which is not a configured hand driven by landmarks or a model",
@@ -270,11 +282,14 @@ impl RetargetCore {
                         filter_chain(&spec, &spec.rest_pose()).map_err(|e| err(e.to_string()))?;
                     Drive::Predicted(Box::new(chain))
                 }
-                RetargetDrive::FromShadow { shadow } => {
+                RetargetDrive::FromShadow {
+                    shadow,
+                    source_entry,
+                } => {
                     let source = sides[si]
                         .hands
                         .iter()
-                        .position(|h| h.spec.name == shadow.name)
+                        .position(|h| h.entry == *source_entry)
                         .ok_or_else(|| {
                             err(format!(
                                 "maps from {}, which is not a driven hand on the same side",
@@ -668,6 +683,7 @@ mod tests {
             RetargetHand {
                 entry: 0,
                 spec: shadow.clone(),
+                robot: "shadow".into(),
                 drive: RetargetDrive::Predicted,
                 speed: 1000,
                 force: 1000,
@@ -675,8 +691,10 @@ mod tests {
             RetargetHand {
                 entry: 1,
                 spec: spec("inspire_right"),
+                robot: "inspire".into(),
                 drive: RetargetDrive::FromShadow {
                     shadow: Box::new(shadow),
+                    source_entry: 0,
                 },
                 speed: 1000,
                 force: 1000,

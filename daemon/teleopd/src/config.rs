@@ -607,6 +607,12 @@ impl SourceConfig {
 pub struct HandConfig {
     /// Hand-spec name or path.
     pub spec: String,
+    /// This hand's name when a spec is configured more than once (two
+    /// Shadow hands side by side): its stage is `hand-<name>` and its
+    /// services `teleop/<side>/<name>/…` instead of the spec's name and
+    /// family.
+    #[serde(default)]
+    pub name: Option<String>,
     /// vector | dexpilot | position | linear.
     #[serde(default = "mode_default")]
     pub mode: String,
@@ -649,6 +655,27 @@ pub enum HandSource {
     #[default]
     Landmarks,
     Infer,
+}
+
+impl HandConfig {
+    /// What tells this hand apart: its `name`, else its spec's name.
+    pub fn key<'a>(&'a self, spec: &'a teleopd_hand_spec::HandSpec) -> &'a str {
+        self.name.as_deref().unwrap_or(&spec.name)
+    }
+
+    /// The `<robot>` of its services: its `name`, else its spec's family.
+    pub fn robot<'a>(&'a self, spec: &'a teleopd_hand_spec::HandSpec) -> &'a str {
+        self.name.as_deref().unwrap_or(&spec.family)
+    }
+
+    /// Whether `what` (a `from_shadow` value) names this hand: its `name`,
+    /// or, for a hand without one, its spec as written.
+    pub fn is_named(&self, what: &str) -> bool {
+        match &self.name {
+            Some(n) => n == what,
+            None => self.spec == what,
+        }
+    }
 }
 
 fn driver_default() -> String {
@@ -1255,17 +1282,46 @@ fn validate(c: &Config, loc: &Located) -> Result<()> {
             loc.path.display()
         ));
     }
-    let mut specs = HashSet::new();
+    let mut keys = HashSet::new();
+    let mut robots = HashSet::new();
     for h in &c.hands {
         let span = h.span();
         let hc = h.get_ref();
         let spec = hand_specs::load(&hc.spec)
             .map_err(|e| loc.err(loc.line_in(&span, "spec"), "hand.spec", format!("{e:#}")))?;
-        if !specs.insert(spec.name.clone()) {
+        if let Some(n) = &hc.name
+            && (!(1..=24).contains(&n.len())
+                || !n.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_'))
+        {
+            return Err(loc.err(
+                loc.line_in(&span, "name"),
+                "hand.name",
+                format!("{n:?} is not a hand name (1 to 24 ASCII letters, digits or `_`)"),
+            ));
+        }
+        let key = hc.key(&spec);
+        if !keys.insert(key.to_string()) {
             return Err(loc.err(
                 loc.line_in(&span, "spec"),
                 "hand.spec",
-                format!("hand spec {:?} is configured twice", spec.name),
+                match &hc.name {
+                    None => format!(
+                        "hand spec {:?} is configured twice: give each a `name`",
+                        spec.name
+                    ),
+                    Some(n) => format!("two hands are named {n:?}"),
+                },
+            ));
+        }
+        if !robots.insert((spec.side.as_str(), hc.robot(&spec).to_string())) {
+            return Err(loc.err(
+                loc.line_in(&span, "name"),
+                "hand.name",
+                format!(
+                    "services teleop/{}/{}/… are taken by another hand",
+                    spec.side.as_str(),
+                    hc.robot(&spec)
+                ),
             ));
         }
         if teleopd_retarget::Mode::parse(&hc.mode).is_none() {
@@ -1346,8 +1402,16 @@ fn validate(c: &Config, loc: &Located) -> Result<()> {
             let found = c
                 .hands
                 .iter()
-                .any(|o| o.get_ref().spec == *src && o.get_ref().from_shadow.is_none());
-            if !found {
+                .filter(|o| o.get_ref().is_named(src) && o.get_ref().from_shadow.is_none())
+                .count();
+            if found > 1 {
+                return Err(loc.err(
+                    loc.line_in(&span, "from_shadow"),
+                    "hand.from_shadow",
+                    format!("{src:?} names more than one hand: use the hand's `name`"),
+                ));
+            }
+            if found == 0 {
                 return Err(loc.err(
                     loc.line_in(&span, "from_shadow"),
                     "hand.from_shadow",

@@ -120,7 +120,7 @@ enum Command {
         #[arg(long)]
         config: PathBuf,
         /// The stage: its kind and its argument (`recorder`, `ingest <source>`,
-        /// `retarget`, `hand <spec>`).
+        /// `retarget`, `hand <hand>`).
         #[arg(required = true, num_args = 1..=2)]
         stage: Vec<String>,
     },

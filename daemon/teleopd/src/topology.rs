@@ -22,6 +22,18 @@ pub struct ResolvedHand {
     pub spec: HandSpec,
 }
 
+impl ResolvedHand {
+    /// What tells it apart (its stage is `hand-<key>`): its `name`, else its spec's name.
+    pub fn key(&self) -> &str {
+        self.config.key(&self.spec)
+    }
+
+    /// The `<robot>` of its `teleop/<side>/<robot>/…` services.
+    pub fn robot(&self) -> &str {
+        self.config.robot(&self.spec)
+    }
+}
+
 /// What every stage kind declares once, in its own module (`stage/<kind>.rs`,
 /// a `pub const DEF`), and lists in [`KINDS`]: everything the supervisor,
 /// `teleopd status` and the hidden `stage` command need to know about it.
@@ -246,7 +258,7 @@ impl Topology {
             stages.push(Stage::new(StageKind::of(&recorder::DEF)));
         }
         for h in hands.iter().filter(|h| h.config.simulate) {
-            stages.push(Stage::new(StageKind::with(&hand::DEF, &h.spec.name)));
+            stages.push(Stage::new(StageKind::with(&hand::DEF, h.key())));
         }
         stages.push(Stage::new(StageKind::of(&retarget::DEF)));
         // Inference and landmark stages read the cameras: started before them.
@@ -274,15 +286,15 @@ impl Topology {
         Ok(Self { hands, stages })
     }
 
-    /// The hand whose spec is named `spec`.
-    pub fn hand(&self, spec: &str) -> Option<&ResolvedHand> {
-        self.hands.iter().find(|h| h.spec.name == spec)
+    /// The hand `key` names (its `name`, else its spec's name).
+    pub fn hand(&self, key: &str) -> Option<&ResolvedHand> {
+        self.hands.iter().find(|h| h.key() == key)
     }
 
-    /// Spec names of the `[[hand]]` entries, in config order (the bit order
-    /// of retarget's held-hand gauges).
+    /// The keys of the `[[hand]]` entries (their `name`, else their spec's
+    /// name), in config order (the bit order of retarget's held-hand gauges).
     pub fn hand_names(&self) -> Vec<String> {
-        self.hands.iter().map(|h| h.spec.name.clone()).collect()
+        self.hands.iter().map(|h| h.key().to_string()).collect()
     }
 
     /// The hands as the retarget core takes them (linear models loaded).
@@ -297,7 +309,7 @@ impl Topology {
                         let shadow = self
                             .hands
                             .iter()
-                            .find(|o| o.config.spec == *shadow && o.config.from_shadow.is_none())
+                            .find(|o| o.config.is_named(shadow) && o.config.from_shadow.is_none())
                             .with_context(|| {
                                 format!(
                                     "{} maps from {shadow:?}, which is not a configured landmark-driven hand",
@@ -306,6 +318,7 @@ impl Topology {
                             })?;
                         RetargetDrive::FromShadow {
                             shadow: Box::new(shadow.spec.clone()),
+                            source_entry: shadow.entry,
                         }
                     }
                     None => RetargetDrive::Solve {
@@ -323,6 +336,7 @@ impl Topology {
                 Ok(RetargetHand {
                     entry: h.entry,
                     spec: h.spec.clone(),
+                    robot: h.robot().to_string(),
                     drive,
                     speed: c.speed,
                     force: c.force,
@@ -375,11 +389,76 @@ mod tests {
             e.to_string().contains("unknown stage kind \"lidar\""),
             "{e}"
         );
-        assert!(e.to_string().contains("hand <spec>"), "{e}");
+        assert!(e.to_string().contains("hand <hand>"), "{e}");
         let e = StageKind::parse(&args(&["hand"])).unwrap_err();
-        assert_eq!(e.to_string(), "stage hand takes one argument, its spec");
+        assert_eq!(e.to_string(), "stage hand takes one argument, its hand");
         let e = StageKind::parse(&args(&["retarget", "x"])).unwrap_err();
         assert_eq!(e.to_string(), "stage retarget takes no argument");
+    }
+
+    /// One spec twice, told apart by `name`: two hand stages, two sets of
+    /// services, and a mapped hand that names the one it follows.
+    #[test]
+    fn a_spec_configured_twice_needs_names_and_gets_its_own_services() {
+        let base = "[[source]]\nkind = \"synthetic\"\nside = \"right\"\n\n[[hand]]\nspec = \"shadow_right\"\n\n";
+        let e = Loaded::parse(
+            format!("{base}[[hand]]\nspec = \"shadow_right\"\n"),
+            std::path::Path::new("t.toml"),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("give each a `name`"), "{e}");
+        let e = Loaded::parse(
+            format!("{base}[[hand]]\nspec = \"shadow_right\"\nname = \"a b\"\n"),
+            std::path::Path::new("t.toml"),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("not a hand name"), "{e}");
+        // A name that takes another hand's services.
+        let e = Loaded::parse(
+            format!("{base}[[hand]]\nspec = \"shadow_right\"\nname = \"shadow\"\n"),
+            std::path::Path::new("t.toml"),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("are taken by another hand"), "{e}");
+        let loaded = Loaded::parse(
+            format!(
+                "{base}[[hand]]\nspec = \"shadow_right\"\nname = \"shadow_b\"\n\n\
+                 [[hand]]\nspec = \"inspire_right\"\nfrom_shadow = \"shadow_b\"\n"
+            ),
+            std::path::Path::new("t.toml"),
+        )
+        .unwrap();
+        let t = Topology::resolve(&loaded).unwrap();
+        let names: Vec<&str> = t.stages.iter().map(|s| s.name.as_str()).collect();
+        assert!(names.contains(&"hand-shadow_right") && names.contains(&"hand-shadow_b"));
+        assert_eq!(
+            t.hand_names(),
+            ["shadow_right", "shadow_b", "inspire_right"]
+        );
+        let hands = t.retarget_hands().unwrap();
+        assert!(matches!(
+            hands[2].drive,
+            RetargetDrive::FromShadow {
+                source_entry: 1,
+                ..
+            }
+        ));
+        let core = teleopd_stages::RetargetCore::new(&hands).unwrap();
+        let services: Vec<(&str, &str)> = core.hand_services(0);
+        assert_eq!(
+            services,
+            [
+                ("teleop/right/shadow/targets", "teleop/right/shadow/command"),
+                (
+                    "teleop/right/shadow_b/targets",
+                    "teleop/right/shadow_b/command"
+                ),
+                (
+                    "teleop/right/inspire/targets",
+                    "teleop/right/inspire/command"
+                ),
+            ]
+        );
     }
 
     /// A new stage kind is its `StageDef` (in its module) and its entry in

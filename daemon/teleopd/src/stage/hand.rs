@@ -23,7 +23,7 @@ pub use teleopd_stages::hand::{COUNTER_NAMES, GAUGES};
 
 pub const DEF: StageDef = StageDef {
     kind: "hand",
-    arg: Some("spec"),
+    arg: Some("hand"),
     counter_names: &COUNTER_NAMES,
     gauges: &GAUGES,
     run: |loaded, topology, spec| run(loaded, topology, spec.unwrap_or_default()),
@@ -93,17 +93,17 @@ pub fn open_driver(hand: &ResolvedHand, now_ns: u64) -> Result<Supervised<Box<dy
     }
 }
 
-pub fn run(loaded: &Loaded, topology: &Topology, spec_name: &str) -> Result<()> {
-    let hand = topology
-        .hand(spec_name)
-        .with_context(|| format!("no [[hand]] with spec {spec_name:?} in the config"))?;
+pub fn run(loaded: &Loaded, topology: &Topology, key: &str) -> Result<()> {
+    let hand = topology.hand(key).with_context(|| {
+        format!("no [[hand]] named {key:?} (its name, else its spec's) in the config")
+    })?;
     let (hc, spec) = (&hand.config, &hand.spec);
-    let name = StageKind::with(&DEF, &spec.name).name();
+    let name = StageKind::with(&DEF, hand.key()).name();
     let mut bus = Bus::new(&name)?;
     bus.set_busy_poll(loaded.config.daemon.busy_poll);
     let side = spec.side.as_str();
-    let commands = bus.inlet::<HandCommand>(&service::command(side, &spec.family))?;
-    let state_out = bus.outlet::<HandState>(&service::state(side, &spec.family))?;
+    let commands = bus.inlet::<HandCommand>(&service::command(side, hand.robot()))?;
+    let state_out = bus.outlet::<HandState>(&service::state(side, hand.robot()))?;
     let status = bus.outlet::<StageStatus>(&service::stage_status(&name))?;
     let mut metrics = StageMetrics::new(&name);
     let mut lateness = StageMetrics::new(&name);

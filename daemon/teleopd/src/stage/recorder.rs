@@ -136,25 +136,20 @@ pub fn services(loaded: &Loaded) -> Result<Vec<ServiceSpec>> {
     for h in &loaded.config.hands {
         let spec = hand_specs::load(&h.get_ref().spec)?;
         let side = spec.side.as_str();
+        let robot = h.get_ref().robot(&spec).to_string();
         let dofs: Vec<String> = spec.dofs.iter().map(|d| d.name.clone()).collect();
         let joints = ros_joint_names(&spec);
         out.push(
-            ServiceSpec::new(
-                service::targets(side, &spec.family),
-                MessageKind::JointTargets,
-            )
-            .with_joint_names(dofs.clone()),
+            ServiceSpec::new(service::targets(side, &robot), MessageKind::JointTargets)
+                .with_joint_names(dofs.clone()),
         );
         out.push(
-            ServiceSpec::new(
-                service::command(side, &spec.family),
-                MessageKind::HandCommand,
-            )
-            .with_joint_names(dofs),
+            ServiceSpec::new(service::command(side, &robot), MessageKind::HandCommand)
+                .with_joint_names(dofs),
         );
         if h.get_ref().simulate {
             out.push(
-                ServiceSpec::new(service::state(side, &spec.family), MessageKind::HandState)
+                ServiceSpec::new(service::state(side, &robot), MessageKind::HandState)
                     .with_joint_names(joints)
                     .with_effort_scale(effort_scale(&spec)),
             );
