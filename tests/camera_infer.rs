@@ -380,6 +380,24 @@ fn a_killed_infer_stage_takes_the_hands_to_safety_and_is_restarted() {
     assert!(back, "not restarted and ACTIVE again\n{}", d.stderr());
     let doc = d.wait_all_up(STAGES);
     assert!(field(&doc, "infer-shadow_right", "restarts") >= 1);
+
+    // A killed camera comes back with its frame numbering started afresh:
+    // the infer stage follows it (frames are ordered by capture time).
+    let camera = stage_pid(&doc, "camera-video");
+    let inferred = counter(&doc, "infer-shadow_right", "inferred");
+    signal(camera, Signal::SIGKILL);
+    d.wait_status(
+        "the model runs on the restarted camera's frames",
+        Duration::from_secs(60),
+        |doc| {
+            let infer = stage(doc, "infer-shadow_right");
+            let cam = stage(doc, "camera-video");
+            cam["pid"].as_i64().is_some_and(|p| p as i32 != camera)
+                && infer["counters"]["inferred"]
+                    .as_u64()
+                    .is_some_and(|n| n >= inferred + 20)
+        },
+    );
 }
 
 /// A recording of the model-driven pipeline holds the model's raw joints

@@ -41,10 +41,13 @@ pub mod counter {
     pub const MODEL_ERRORS: usize = 5;
     /// Crops from the landmark stage that were not finite or empty.
     pub const BAD_CROPS: usize = 6;
+    /// Crop messages stamped in the future (a crafted or foreign sender):
+    /// ignored, so one cannot stall the stage.
+    pub const FUTURE_MESSAGES: usize = 7;
 }
 
 /// Names of the [`counter`] slots, as `teleopd status` shows them.
-pub const COUNTER_NAMES: [&str; 7] = [
+pub const COUNTER_NAMES: [&str; 8] = [
     "inferred",
     "skipped_frames",
     "no_hand",
@@ -52,7 +55,12 @@ pub const COUNTER_NAMES: [&str; 7] = [
     "bad_frames",
     "model_errors",
     "bad_crops",
+    "future_messages",
 ];
+
+/// How far ahead of the stage's clock a frame's capture time may be (clock
+/// steps between processes are nanoseconds; a second is a crafted stamp).
+pub const MAX_AHEAD_NS: u64 = 1_000_000_000;
 
 /// Something that maps a 3 × 224 × 224 crop (RGB in [0, 1], NCHW) to joint
 /// angles: the ONNX model in the daemon, a stand-in in tests of this core.
@@ -91,8 +99,12 @@ pub struct Crop {
 /// What to do with one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Decision {
-    /// Run the model on frame `frame_sequence` with this crop.
-    Run { frame_sequence: u64, crop: Crop },
+    /// Run the model on the frame of this sequence and capture time, with this crop.
+    Run {
+        frame_sequence: u64,
+        capture_ns: u64,
+        crop: Crop,
+    },
     /// That frame has no hand of this side.
     NoHand {
         frame_sequence: u64,
@@ -107,6 +119,12 @@ impl Decision {
             Decision::Run { frame_sequence, .. } | Decision::NoHand { frame_sequence, .. } => {
                 *frame_sequence
             }
+        }
+    }
+
+    pub fn capture_ns(&self) -> u64 {
+        match self {
+            Decision::Run { capture_ns, .. } | Decision::NoHand { capture_ns, .. } => *capture_ns,
         }
     }
 }
@@ -128,8 +146,11 @@ pub struct InferCore {
     out: [f64; MAX_JOINTS],
     /// The newest decided frame not yet acted on.
     pending: Option<Decision>,
-    /// The newest frame sequence decided so far (older messages are late).
-    decided: Option<u64>,
+    /// The frame decided last: its capture time and sequence. A message
+    /// for a frame captured no later is late (or that frame's); capture
+    /// times, not sequences, order frames, so a restarted camera whose
+    /// numbering starts again is followed at once.
+    decided: Option<(u64, u64)>,
     /// `source_id` of the frames (the camera stage's; learnt from each frame
     /// run, so replayed frames keep their mark), for `valid = 0` messages.
     frame_source: u32,
@@ -204,16 +225,27 @@ impl InferCore {
             // A newer frame is ready before the last was run: latest wins.
             metrics.counters[counter::SKIPPED_FRAMES] += 1;
         }
-        self.decided = Some(d.frame_sequence());
+        self.decided = Some((d.capture_ns(), d.frame_sequence()));
         self.pending = Some(d);
     }
 
     /// One message of the landmark stage's `teleop/camera/<camera>/hands`.
     /// A frame is decided by its hand of this side, by `valid = 0`, or by
     /// its last hand when none was of this side.
-    pub fn on_hands(&mut self, msg: &HandImageLandmarks, metrics: &mut StageMetrics) {
+    /// `now_ns`: the stage's monotonic clock (messages stamped beyond it
+    /// by more than [`MAX_AHEAD_NS`] are ignored and counted).
+    pub fn on_hands(&mut self, msg: &HandImageLandmarks, now_ns: u64, metrics: &mut StageMetrics) {
         metrics.received += 1;
-        if self.decided.is_some_and(|d| msg.frame_sequence <= d) {
+        let capture = msg.header.capture_time_ns;
+        if capture > now_ns.saturating_add(MAX_AHEAD_NS) {
+            metrics.counters[counter::FUTURE_MESSAGES] += 1;
+            metrics.rejected += 1;
+            return;
+        }
+        if self
+            .decided
+            .is_some_and(|(t, seq)| capture < t || (capture == t && msg.frame_sequence == seq))
+        {
             return; // this frame is decided (or older than one that is)
         }
         let no_hand = Decision::NoHand {
@@ -242,6 +274,7 @@ impl InferCore {
             self.set_pending(
                 Decision::Run {
                     frame_sequence: msg.frame_sequence,
+                    capture_ns: capture,
                     crop: Crop {
                         rect,
                         source: crop_source::LANDMARKS,
@@ -269,6 +302,7 @@ impl InferCore {
             self.set_pending(
                 Decision::Run {
                     frame_sequence: frame.header.sequence,
+                    capture_ns: frame.header.capture_time_ns,
                     crop: Crop {
                         rect,
                         source: crop_source::REGION,
@@ -424,6 +458,7 @@ mod tests {
 
     fn hands(seq: u64, side: u8, index: u8, count: u32) -> HandImageLandmarks {
         HandImageLandmarks {
+            header: Header::new(1, seq, 1_000_000 + seq * 33_000_000, 0),
             frame_sequence: seq,
             frame_index: seq + 100,
             side,
@@ -432,6 +467,12 @@ mod tests {
             hand_count: count,
             crop: [32.0, 24.0, 40.0, 40.0, 0.0],
             ..HandImageLandmarks::default()
+        }
+    }
+
+    impl InferCore {
+        fn on_hands_at(&mut self, msg: &HandImageLandmarks, m: &mut StageMetrics) {
+            self.on_hands(msg, 10_000_000_000, m)
         }
     }
 
@@ -475,10 +516,10 @@ mod tests {
         let spec = shadow();
         let mut c = core(&spec, false);
         let mut m = StageMetrics::new("infer-cam", 0);
-        c.on_hands(&hands(1, 0, 0, 1), &mut m);
-        c.on_hands(&hands(2, 0, 0, 1), &mut m);
+        c.on_hands_at(&hands(1, 0, 0, 1), &mut m);
+        c.on_hands_at(&hands(2, 0, 0, 1), &mut m);
         // A late message for a frame older than a decided one changes nothing.
-        c.on_hands(&hands(1, 0, 0, 1), &mut m);
+        c.on_hands_at(&hands(1, 0, 0, 1), &mut m);
         assert_eq!(m.counters[counter::SKIPPED_FRAMES], 1);
         let d = c.take().unwrap();
         assert_eq!(d.frame_sequence(), 2);
@@ -496,15 +537,45 @@ mod tests {
     }
 
     #[test]
+    fn a_restarted_camera_is_followed_and_a_crafted_future_stamp_cannot_stall_the_stage() {
+        let spec = shadow();
+        let mut c = core(&spec, false);
+        let mut m = StageMetrics::new("infer-cam", 0);
+        c.on_hands_at(&hands(50, 0, 0, 1), &mut m);
+        assert_eq!(c.take().unwrap().frame_sequence(), 50);
+        // The camera restarts: its numbering starts again, its clock goes on.
+        let mut restarted = hands(0, 0, 0, 1);
+        restarted.header.capture_time_ns = hands(51, 0, 0, 1).header.capture_time_ns;
+        c.on_hands_at(&restarted, &mut m);
+        let d = c.take().unwrap();
+        assert_eq!(
+            (d.frame_sequence(), d.capture_ns()),
+            (0, restarted.header.capture_time_ns)
+        );
+        // A message stamped far in the future is ignored and counted ...
+        let mut crafted = hands(7, 0, 0, 1);
+        crafted.frame_sequence = u64::MAX;
+        crafted.header.capture_time_ns = u64::MAX;
+        c.on_hands_at(&crafted, &mut m);
+        assert!(c.take().is_none());
+        assert_eq!(m.counters[counter::FUTURE_MESSAGES], 1);
+        // ... and the real stream goes on.
+        let mut next = hands(1, 0, 0, 1);
+        next.header.capture_time_ns = restarted.header.capture_time_ns + 33_000_000;
+        c.on_hands_at(&next, &mut m);
+        assert_eq!(c.take().unwrap().frame_sequence(), 1);
+    }
+
+    #[test]
     fn a_frame_without_a_hand_of_this_side_is_a_no_hand_decision() {
         let spec = shadow(); // right
         let mut c = core(&spec, false);
         let mut m = StageMetrics::new("infer-cam", 0);
         // Two hands, the left one last: undecided after the first (left), ...
-        c.on_hands(&hands(5, 1, 0, 2), &mut m);
+        c.on_hands_at(&hands(5, 1, 0, 2), &mut m);
         assert!(c.take().is_none());
         // ... decided by the right one.
-        c.on_hands(&hands(5, 0, 1, 2), &mut m);
+        c.on_hands_at(&hands(5, 0, 1, 2), &mut m);
         assert!(matches!(
             c.take(),
             Some(Decision::Run {
@@ -513,7 +584,7 @@ mod tests {
             })
         ));
         // One left hand only: no right hand in that frame.
-        c.on_hands(&hands(6, 1, 0, 1), &mut m);
+        c.on_hands_at(&hands(6, 1, 0, 1), &mut m);
         assert!(matches!(
             c.take(),
             Some(Decision::NoHand {
@@ -522,7 +593,7 @@ mod tests {
             })
         ));
         // No hand at all.
-        c.on_hands(&hands(7, 0, 0, 0), &mut m);
+        c.on_hands_at(&hands(7, 0, 0, 0), &mut m);
         assert!(matches!(
             c.take(),
             Some(Decision::NoHand {
@@ -533,7 +604,7 @@ mod tests {
         // A crafted crop (NaN) is no hand, counted.
         let mut bad = hands(8, 0, 0, 1);
         bad.crop[2] = f64::NAN;
-        c.on_hands(&bad, &mut m);
+        c.on_hands_at(&bad, &mut m);
         assert!(matches!(
             c.take(),
             Some(Decision::NoHand {
@@ -672,6 +743,7 @@ mod tests {
         match c.take() {
             Some(Decision::Run {
                 frame_sequence: 4,
+                capture_ns: _,
                 crop:
                     Crop {
                         rect,

@@ -155,7 +155,7 @@ pub fn run(loaded: &Loaded, spec_name: &str) -> Result<()> {
                     held.push_back(f);
                 }
                 while let Some(msg) = inlet.try_recv()? {
-                    core.on_hands(&msg, &mut metrics);
+                    core.on_hands(&msg, monotonic_ns(), &mut metrics);
                 }
             }
         }
@@ -174,32 +174,37 @@ pub fn run(loaded: &Loaded, spec_name: &str) -> Result<()> {
     }
 }
 
-/// The frame of sequence `seq`: from those held, else from the inlet.
-/// Older frames are released on the way; a newer one stays held.
-fn frame_of(seq: u64, held: &mut VecDeque<Frame>, frames: &FrameInlet) -> Result<Option<Frame>> {
-    while held
-        .front()
-        .is_some_and(|f| f.header().header.sequence < seq)
-    {
-        held.pop_front();
-    }
-    if held
-        .front()
-        .is_some_and(|f| f.header().header.sequence == seq)
-    {
-        return Ok(held.pop_front());
+/// Where a frame stands to the one wanted (by capture time, then
+/// sequence: a restarted camera numbers afresh, its clock goes on).
+fn order(f: &Frame, capture_ns: u64, seq: u64) -> std::cmp::Ordering {
+    let h = f.header().header;
+    (h.capture_time_ns, h.sequence).cmp(&(capture_ns, seq))
+}
+
+/// The frame of this capture time and sequence: from those held, else from
+/// the inlet. Older frames are released on the way; a newer one stays held.
+fn frame_of(
+    capture_ns: u64,
+    seq: u64,
+    held: &mut VecDeque<Frame>,
+    frames: &FrameInlet,
+) -> Result<Option<Frame>> {
+    use std::cmp::Ordering::{Equal, Greater, Less};
+    held.retain(|f| order(f, capture_ns, seq) != Less);
+    if let Some(i) = held.iter().position(|f| order(f, capture_ns, seq) == Equal) {
+        return Ok(held.remove(i));
     }
     if !held.is_empty() {
         return Ok(None); // only newer frames: that one is gone
     }
     while let Some(f) = frames.recv()? {
-        let s = f.header().header.sequence;
-        if s == seq {
-            return Ok(Some(f));
-        }
-        if s > seq {
-            held.push_back(f);
-            return Ok(None);
+        match order(&f, capture_ns, seq) {
+            Equal => return Ok(Some(f)),
+            Greater => {
+                held.push_back(f);
+                return Ok(None);
+            }
+            Less => {}
         }
     }
     Ok(None)
@@ -220,20 +225,16 @@ fn act(
             frame_index,
             capture_ns,
         } => {
-            while held
-                .front()
-                .is_some_and(|f| f.header().header.sequence <= frame_sequence)
-            {
-                held.pop_front();
-            }
+            held.retain(|f| f.header().header.capture_time_ns > capture_ns);
             metrics.counters[counter::NO_HAND] += 1;
             core.no_hand(frame_sequence, frame_index, capture_ns, &monotonic_ns)
         }
         Decision::Run {
             frame_sequence,
+            capture_ns,
             crop,
         } => {
-            let Some(frame) = frame_of(frame_sequence, held, frames)? else {
+            let Some(frame) = frame_of(capture_ns, frame_sequence, held, frames)? else {
                 // Overwritten before its crop arrived (the bus keeps two).
                 metrics.counters[counter::SKIPPED_FRAMES] += 1;
                 return Ok(());
