@@ -24,7 +24,8 @@ pub mod crop_source {
 #[repr(C)]
 #[type_name("teleopd.JointPrediction")]
 pub struct JointPrediction {
-    /// `source_id` and `sequence` are the frame's; `capture_time_ns` its capture.
+    /// `source_id` and `capture_time_ns` are the frame's; `sequence` numbers
+    /// this stream (the frame's bus sequence is `frame_sequence`).
     pub header: Header,
     /// The `[[camera]]` the frame came from.
     pub camera: Name,

@@ -154,6 +154,8 @@ pub struct InferCore {
     /// `source_id` of the frames (the camera stage's; learnt from each frame
     /// run, so replayed frames keep their mark), for `valid = 0` messages.
     frame_source: u32,
+    /// The next prediction's `Header::sequence`.
+    sequence: u64,
 }
 
 impl InferCore {
@@ -211,6 +213,7 @@ impl InferCore {
             pending: None,
             decided: None,
             frame_source: source_id(&format!("camera-{camera}")),
+            sequence: 0,
         })
     }
 
@@ -313,6 +316,14 @@ impl InferCore {
         }
     }
 
+    /// Predictions are numbered in the order they are made (a gap downstream
+    /// is a lost message; frames skipped here are counted here).
+    fn next_sequence(&mut self) -> u64 {
+        let s = self.sequence;
+        self.sequence += 1;
+        s
+    }
+
     /// The decision to act on now, if any.
     pub fn take(&mut self) -> Option<Decision> {
         self.pending.take()
@@ -321,14 +332,14 @@ impl InferCore {
     /// The `valid = 0` message of a [`Decision::NoHand`] (or of a `Run`
     /// whose frame is gone: counted as skipped by the caller).
     pub fn no_hand(
-        &self,
+        &mut self,
         frame_sequence: u64,
         frame_index: u64,
         capture_ns: u64,
         clock: Clock<'_>,
     ) -> JointPrediction {
         JointPrediction {
-            header: Header::new(self.frame_source, frame_sequence, capture_ns, clock()),
+            header: Header::new(self.frame_source, self.next_sequence(), capture_ns, clock()),
             camera: self.camera,
             hand_spec: self.spec,
             frame_index,
@@ -381,7 +392,7 @@ impl InferCore {
         Some(JointPrediction {
             header: Header::new(
                 frame.header.source_id,
-                frame.header.sequence,
+                self.next_sequence(),
                 frame.header.capture_time_ns,
                 clock(),
             ),
@@ -653,6 +664,9 @@ mod tests {
             (1, 0, 3, 103)
         );
         assert_eq!(p.header.capture_time_ns, f.header.capture_time_ns);
+        assert_eq!(p.header.sequence, 0, "the stream's own numbering");
+        let q = c.no_hand(9, 109, 5, &|| 9);
+        assert_eq!((q.header.sequence, q.valid, q.frame_sequence), (1, 0, 9));
         assert_eq!(p.header.publish_time_ns, 9);
         let mut k = 0;
         for (i, d) in spec.dofs.iter().enumerate() {
