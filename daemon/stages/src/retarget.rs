@@ -176,6 +176,24 @@ struct SideHands {
     last_sequence: Option<(u32, u64)>,
 }
 
+impl SideHands {
+    /// One input message received: its sequence checked against the last
+    /// from the same source (gaps and restarts counted).
+    fn count_received(&mut self, h: &Header, metrics: &mut StageMetrics) {
+        metrics.received += 1;
+        let previous = self
+            .last_sequence
+            .filter(|(src, _)| *src == h.source_id)
+            .map(|(_, seq)| seq);
+        match sequence_step(previous, h.sequence) {
+            SequenceStep::Gap(n) => metrics.counters[counter::SEQUENCE_GAPS] += n,
+            SequenceStep::Reset => metrics.counters[counter::SEQUENCE_RESETS] += 1,
+            SequenceStep::First | SequenceStep::Next => {}
+        }
+        self.last_sequence = Some((h.source_id, h.sequence));
+    }
+}
+
 /// Where one output of [`RetargetCore::on_landmarks`] goes.
 #[derive(Debug, Clone, Copy)]
 pub struct HandKey<'a> {
@@ -364,17 +382,7 @@ impl RetargetCore {
         emit: &mut dyn FnMut(HandKey<'_>, &JointTargets, &HandCommand) -> bool,
     ) {
         let s = &mut self.sides[side];
-        metrics.received += 1;
-        let previous = s
-            .last_sequence
-            .filter(|(src, _)| *src == msg.header.source_id)
-            .map(|(_, seq)| seq);
-        match sequence_step(previous, msg.header.sequence) {
-            SequenceStep::Gap(n) => metrics.counters[counter::SEQUENCE_GAPS] += n,
-            SequenceStep::Reset => metrics.counters[counter::SEQUENCE_RESETS] += 1,
-            SequenceStep::First | SequenceStep::Next => {}
-        }
-        s.last_sequence = Some((msg.header.source_id, msg.header.sequence));
+        s.count_received(&msg.header, metrics);
         if msg.valid == 0 {
             hold(side, s, &msg.header, clock, metrics, emit);
         } else {
@@ -406,17 +414,7 @@ impl RetargetCore {
         emit: &mut dyn FnMut(HandKey<'_>, &JointTargets, &HandCommand) -> bool,
     ) {
         let s = &mut self.sides[side];
-        metrics.received += 1;
-        let previous = s
-            .last_sequence
-            .filter(|(src, _)| *src == msg.header.source_id)
-            .map(|(_, seq)| seq);
-        match sequence_step(previous, msg.header.sequence) {
-            SequenceStep::Gap(n) => metrics.counters[counter::SEQUENCE_GAPS] += n,
-            SequenceStep::Reset => metrics.counters[counter::SEQUENCE_RESETS] += 1,
-            SequenceStep::First | SequenceStep::Next => {}
-        }
-        s.last_sequence = Some((msg.header.source_id, msg.header.sequence));
+        s.count_received(&msg.header, metrics);
         if msg.valid == 0 {
             hold(side, s, &msg.header, clock, metrics, emit);
         } else {

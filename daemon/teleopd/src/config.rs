@@ -853,6 +853,26 @@ fn validate_v4l2(
     Ok(())
 }
 
+/// The ONNX Runtime keys every model stage has.
+fn validate_runtime(
+    threads: usize,
+    onnxruntime: Option<&Path>,
+    err: &dyn Fn(&str, &dyn std::fmt::Display) -> anyhow::Error,
+) -> Result<()> {
+    if !(1..=16).contains(&threads) {
+        return Err(err("threads", &format!("must be in 1..=16, got {threads}")));
+    }
+    if let Some(p) = onnxruntime
+        && !p.is_file()
+    {
+        return Err(err(
+            "onnxruntime",
+            &format!("{}: no such file", p.display()),
+        ));
+    }
+    Ok(())
+}
+
 fn validate_landmarks(c: &Config, loc: &Located) -> Result<()> {
     let mut seen = HashSet::new();
     for l in &c.landmarks {
@@ -905,12 +925,7 @@ fn validate_landmarks(c: &Config, loc: &Located) -> Result<()> {
                 return Err(err(key, &format!("must be in (0, 1), got {v}")));
             }
         }
-        if !(1..=16).contains(&lc.threads) {
-            return Err(err(
-                "threads",
-                &format!("must be in 1..=16, got {}", lc.threads),
-            ));
-        }
+        validate_runtime(lc.threads, lc.onnxruntime.as_deref(), &err)?;
         let (palm, landmark) = lc.model_paths();
         for p in [palm, landmark] {
             if !p.is_file() {
@@ -922,14 +937,6 @@ fn validate_landmarks(c: &Config, loc: &Located) -> Result<()> {
                     ),
                 ));
             }
-        }
-        if let Some(p) = &lc.onnxruntime
-            && !p.is_file()
-        {
-            return Err(err(
-                "onnxruntime",
-                &format!("{}: no such file", p.display()),
-            ));
         }
     }
     Ok(())
@@ -1000,12 +1007,7 @@ fn validate_infer(c: &Config, loc: &Located) -> Result<()> {
                 ),
             ));
         }
-        if !(1..=16).contains(&ic.threads) {
-            return Err(err(
-                "threads",
-                &format!("must be in 1..=16, got {}", ic.threads),
-            ));
-        }
+        validate_runtime(ic.threads, ic.onnxruntime.as_deref(), &err)?;
         if !ic.model.is_file() {
             return Err(err(
                 "model",
@@ -1013,14 +1015,6 @@ fn validate_infer(c: &Config, loc: &Located) -> Result<()> {
                     "{}: no such file (python -m transdexnet.export makes one; model/shipped/transdexnet-tiny.onnx ships)",
                     ic.model.display()
                 ),
-            ));
-        }
-        if let Some(p) = &ic.onnxruntime
-            && !p.is_file()
-        {
-            return Err(err(
-                "onnxruntime",
-                &format!("{}: no such file", p.display()),
             ));
         }
     }

@@ -11,11 +11,9 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use teleopd_bus::{Bus, Frame, FrameInlet, Inlet, Outlet, Wake, Wakeable, monotonic_ns};
-use teleopd_hand_landmarker::{RgbView, find_onnxruntime};
+use teleopd_hand_landmarker::find_onnxruntime;
 use teleopd_hand_spec::HandSpec;
-use teleopd_ipc_schemas::{
-    HandImageLandmarks, JointPrediction, PixelFormat, StageStatus, service, stage_state,
-};
+use teleopd_ipc_schemas::{HandImageLandmarks, JointPrediction, StageStatus, service, stage_state};
 use teleopd_stages::infer::counter;
 use teleopd_stages::{CropFrom, Decision, InferCore};
 use teleopd_transdexnet::JointModel;
@@ -240,19 +238,7 @@ fn act(
                 return Ok(());
             };
             let header = *frame.header();
-            let view = match header.check(frame.pixels().len()) {
-                Ok(PixelFormat::Rgb8) => RgbView::new(
-                    frame.pixels(),
-                    header.width as usize,
-                    header.height as usize,
-                    header.stride as usize,
-                )
-                .map_err(|e| e.to_string()),
-                Ok(other) => Err(format!(
-                    "pixel format {other:?}: the infer stage reads RGB8"
-                )),
-                Err(e) => Err(e.to_string()),
-            };
+            let view = crate::stage::landmarks::rgb8_view(&frame);
             let view = match view {
                 Ok(v) => v,
                 Err(e) => {

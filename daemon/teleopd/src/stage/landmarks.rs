@@ -7,7 +7,7 @@
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use teleopd_bus::{Bus, FrameInlet, Outlet, Wake, Wakeable, monotonic_ns};
+use teleopd_bus::{Bus, Frame, FrameInlet, Outlet, Wake, Wakeable, monotonic_ns};
 use teleopd_hand_landmarker::{FrameHands, HandLandmarker, OnnxHandModels, RgbView};
 use teleopd_ipc_schemas::{
     HandImageLandmarks, HandLandmarks, PixelFormat, StageStatus, service, stage_state,
@@ -68,6 +68,23 @@ pub fn load_models(lc: &LandmarksConfig) -> Result<OnnxHandModels> {
     Ok(models)
 }
 
+/// A camera frame's pixels as the models read them (RGB8), or why not: a
+/// header that does not describe its pixels, another pixel format.
+pub fn rgb8_view(frame: &Frame) -> Result<RgbView<'_>, String> {
+    let header = frame.header();
+    match header.check(frame.pixels().len()) {
+        Ok(PixelFormat::Rgb8) => RgbView::new(
+            frame.pixels(),
+            header.width as usize,
+            header.height as usize,
+            header.stride as usize,
+        )
+        .map_err(|e| e.to_string()),
+        Ok(other) => Err(format!("pixel format {other:?}: the models read RGB8")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 pub fn run(loaded: &Loaded, camera: &str) -> Result<()> {
     let lc = config_of(loaded, camera)?.clone();
     let stage = format!("{}-{camera}", DEF.kind);
@@ -123,20 +140,7 @@ pub fn run(loaded: &Loaded, camera: &str) -> Result<()> {
             continue;
         };
         let header = *frame.header();
-        let view = match header.check(frame.pixels().len()) {
-            Ok(PixelFormat::Rgb8) => RgbView::new(
-                frame.pixels(),
-                header.width as usize,
-                header.height as usize,
-                header.stride as usize,
-            )
-            .map_err(|e| e.to_string()),
-            Ok(other) => Err(format!(
-                "pixel format {other:?}: the landmark stage reads RGB8"
-            )),
-            Err(e) => Err(e.to_string()),
-        };
-        let view = match view {
+        let view = match rgb8_view(&frame) {
             Ok(v) => v,
             Err(e) => {
                 metrics.counters[counter::BAD_FRAMES] += 1;
