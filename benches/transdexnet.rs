@@ -85,6 +85,9 @@ struct Cli {
     /// One JSON object instead of the tables.
     #[arg(long)]
     json: bool,
+    /// Also write the JSON object to this file.
+    #[arg(long)]
+    save: Option<PathBuf>,
     /// Passed by `cargo bench`; without it (`cargo test --benches`) a short smoke run.
     #[arg(long, hide = true)]
     bench: bool,
@@ -836,6 +839,10 @@ fn main() -> Result<()> {
         "loadavg_end": load_end,
         "cases": rows,
     });
+    if let Some(path) = &cli.save {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("write {}", path.display()))?;
+    }
     if cli.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -874,9 +881,9 @@ fn print_tables(r: &Value) {
     );
     println!();
     println!(
-        "| model | threads | crops × rounds | ours stage median / p90 ms | Python run median / p90 ms | ours / Python median · p90 · CPU | max abs diff | others' CPU (cores) |"
+        "| model | threads | crops × rounds | ours stage median / p90 ms | Python run median / p90 ms | CPU median ms ours / Python | ours / Python median · p90 · CPU | max abs diff | others' CPU (cores) |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     let rows = || r["cases"].as_array().into_iter().flatten();
     for c in rows() {
         let (o, p, q) = (&c["ours"], &c["python"], &c["ratio"]);
@@ -884,7 +891,7 @@ fn print_tables(r: &Value) {
             .as_f64()
             .map_or("–".into(), |d| format!("{d:.1e}"));
         println!(
-            "| {} | {} | {} × {} | {} / {} | {} / {} | {} · {} · {} | {} | {} |",
+            "| {} | {} | {} × {} | {} / {} | {} / {} | {} / {} | {} · {} · {} | {} | {} |",
             c["model"].as_str().unwrap_or(""),
             c["threads"],
             c["crops_per_round"],
@@ -893,6 +900,8 @@ fn print_tables(r: &Value) {
             f(&o["stage_ms"]["p90"]),
             f(&p["run_ms"]["median"]),
             f(&p["run_ms"]["p90"]),
+            f(&o["cpu_ms"]["median"]),
+            f(&p["cpu_ms"]["median"]),
             f(&q["stage_median"]),
             f(&q["stage_p90"]),
             f(&q["cpu_median"]),
