@@ -26,7 +26,7 @@ def main():
     if a.table:
         extra = [v for v in a.variants.split(",") if v]
         print("| sequence | side | hand, mode | teleopd shape / p90 / pinch mm, success | "
-              "dex-retargeting | dex on a coupled Shadow | " + " | ".join(extra) + (" |" if extra else ""))
+              "dex-retargeting | dex, coupled | " + " | ".join(extra) + (" |" if extra else ""))
         print("|---" * (6 + len(extra)) + "|")
         fmt = lambda r: "—" if r is None else (f"{r['shape_mm']:.2f} / {r['shape_p90_mm']:.1f} / "
                                                 f"{r['pinch_mm']:.2f}, {r['pinch_success']}")
