@@ -118,8 +118,8 @@ impl Visitor for Offsets<'_> {
 mod tests {
     use super::*;
     use crate::{
-        HandCommand, HandImageLandmarks, HandLandmarks, HandState, Header, JointTargets,
-        StageStatus,
+        HandCommand, HandImageLandmarks, HandLandmarks, HandState, Header, JointPrediction,
+        JointTargets, StageStatus,
     };
 
     fn layout<'a>(all: &'a [Layout], name: &str) -> &'a Layout {
@@ -147,7 +147,8 @@ mod tests {
                 "HandState",
                 "StageStatus",
                 "LatencySummary",
-                "HandImageLandmarks"
+                "HandImageLandmarks",
+                "JointPrediction"
             ]
         );
         let l = layout(&all, "HandLandmarks");
@@ -180,6 +181,13 @@ mod tests {
         assert_eq!(offset(l, "points"), offset_of!(HandImageLandmarks, points));
         assert_eq!(offset(l, "crop"), offset_of!(HandImageLandmarks, crop));
         assert_eq!(l.size, size_of::<HandImageLandmarks>());
+        let l = layout(&all, "JointPrediction");
+        assert_eq!(offset(l, "joints"), offset_of!(JointPrediction, joints));
+        assert_eq!(
+            offset(l, "inference_ns"),
+            offset_of!(JointPrediction, inference_ns)
+        );
+        assert_eq!(l.size, size_of::<JointPrediction>());
     }
 
     /// A field table may leave out padding only: the bytes between its

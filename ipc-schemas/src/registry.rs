@@ -109,7 +109,8 @@ mod tests {
                 "HandCommand",
                 "HandState",
                 "StageStatus",
-                "HandImageLandmarks"
+                "HandImageLandmarks",
+                "JointPrediction"
             ]
         );
         for (t, schema) in &n.0 {
