@@ -304,7 +304,7 @@ mod tests {
         assert_ne!(MessageKind::HandState, MessageKind::JointTargets);
         assert!(MessageKind::HandState.is::<HandState>());
         assert_eq!(format!("{:?}", MessageKind::HandState), "HandState");
-        assert_eq!(MessageKind::ALL.len(), 7);
+        assert_eq!(MessageKind::ALL.len(), 8);
         assert_eq!(
             MessageKind::from_bus_type_name("teleopd.JointTargets"),
             Some(MessageKind::JointTargets)
