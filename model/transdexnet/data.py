@@ -186,32 +186,62 @@ def images_to_input(images: torch.Tensor) -> torch.Tensor:
     return images.movedim(-1, -3).float().div_(255.0)
 
 
+# The synthetic images' code (write_synthetic). Each joint is a 2-D cosine on a 32-px tile, repeated
+# over the whole image: every patch of any patch size that divides 32 (the tiny config's 32, the full
+# and light configs' 16) sees the same mixture, so a linear patch embedding can read each joint from
+# any patch and the backbone need not learn where a joint is drawn. Eight spatial frequencies per colour
+# channel (orthogonal over the tile), 8 + 7 + 7 = 22 joints.
+SYNTHETIC_TILE = 32
+SYNTHETIC_FREQUENCIES = ((1, 0), (0, 1), (1, 1), (1, -1), (2, 0), (0, 2), (2, 1), (1, 2))
+# Amplitude: grey 128 plus a channel's sum of 8 patterns, whose spread is 1.15 x the amplitude for
+# uniform joints. 28 clips (|sum| > 127 - noise) at 3.6 sigma, ~0.03 % of the pixels, so the code stays
+# practically linear in the joints. Measured with tiny: 7 and 14 (never clipping) take longer to learn
+# (the decoder's plateau, docs/TRANSDEXNET.md "Tests"), 42 and 64 clip more and are slower again.
+SYNTHETIC_AMPLITUDE = 28.0
+SYNTHETIC_NOISE = 12  # per-pixel uniform integer noise, ± grey levels
+
+
+def synthetic_patterns(robot: bool = False) -> np.ndarray:
+    """f32 [22, 3, 224, 224]: joint j's pattern, a unit cosine in channel j % 3 with frequency
+    SYNTHETIC_FREQUENCIES[j // 3] cycles per tile. The robot views use another channel (j + 1) % 3 and
+    sines, so the two domains look different and either branch can learn its own."""
+    yy, xx = np.mgrid[0:IMAGE_SIZE, 0:IMAGE_SIZE].astype(np.float64) / SYNTHETIC_TILE
+    out = np.zeros((22, 3, IMAGE_SIZE, IMAGE_SIZE), np.float32)
+    for j in range(22):
+        kx, ky = SYNTHETIC_FREQUENCIES[j // 3]
+        phase = 2 * np.pi * (kx * xx + ky * yy)
+        out[j, (j + robot) % 3] = np.sin(phase) if robot else np.cos(phase)
+    return out
+
+
+def synthetic_images(u: np.ndarray, patterns: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """u [N, 22] in [0, 1] -> u8 [N, 224, 224, 3]: grey + sum_j (2 u_j - 1) * amplitude * pattern_j + noise."""
+    signal = np.tensordot(2 * u - 1, patterns, axes=1) * SYNTHETIC_AMPLITUDE  # [N, 3, H, W]
+    noise = rng.integers(-SYNTHETIC_NOISE, SYNTHETIC_NOISE + 1, signal.shape)
+    return np.clip(np.rint(128 + signal) + noise, 0, 255).astype(np.uint8).transpose(0, 2, 3, 1)
+
+
 def write_synthetic(root: Path | str, n: int, seed: int, joints: JointTable | None = None, shard_size: int = 16) -> Path:
     """A small dataset in the shard format whose images encode the joints, for tests.
 
-    Each joint j owns one 32x32 block of a 7x7 grid (the tiny config's patches); its brightness is the
-    joint's position within its limits. The robot views place the joints on the reversed grid and in the
-    green channel, so the two domains differ and the mapping is learnable by either branch. n samples per
-    split for train, n // 4 (at least 2) for val and test, each split its own sources.
+    Joint j's position within its limits, u_j in [0, 1], is the signed amplitude (2 u_j - 1) of its own
+    global pattern (synthetic_patterns): a tiny ViT learns every joint from it in a few CPU seconds
+    (model/tests/test_train.py checks it beats the label mean by far). The robot views use their own
+    patterns, one random noise draw per view. n samples for train, n // 4 (at least 2) for val and
+    test, each split its own sources.
     """
     root = Path(root)
     joints = joints or load_joint_table()
     lo, hi = np.array(joints.lower, np.float32), np.array(joints.upper, np.float32)
     rng = np.random.default_rng(seed)
+    human_patterns, robot_patterns = synthetic_patterns(), synthetic_patterns(robot=True)
     sizes = {"train": n, "val": max(2, n // 4), "test": max(2, n // 4)}
     split_sources = {}
     for split, count in sizes.items():
         u = rng.random((count, 22), dtype=np.float32)
         q = lo + u * (hi - lo)
-        grid = np.full((count, 49), 0, np.uint8)
-        grid[:, :22] = np.uint8(40) + (215 * u).astype(np.uint8)
-        human = rng.integers(0, 40, (count, IMAGE_SIZE, IMAGE_SIZE, 3), dtype=np.uint8)
-        blocks = human.reshape(count, 7, 32, 7, 32, 3)
-        blocks[..., 0] = np.maximum(blocks[..., 0], grid.reshape(count, 7, 1, 7, 1))
-        robot = rng.integers(0, 40, (count, N_VIEWS, IMAGE_SIZE, IMAGE_SIZE, 3), dtype=np.uint8)
-        blocks = robot.reshape(count, N_VIEWS, 7, 32, 7, 32, 3)
-        reversed_grid = grid[:, ::-1].reshape(count, 1, 7, 1, 7, 1)
-        blocks[..., 1] = np.maximum(blocks[..., 1], reversed_grid)
+        human = synthetic_images(u, human_patterns, rng)
+        robot = np.stack([synthetic_images(u, robot_patterns, rng) for _ in range(N_VIEWS)], axis=1)
         sources = np.array([f"synthetic-{split}-{i // 8:03d}" for i in range(count)])
         frames = np.array([i % 8 for i in range(count)], np.int64)
         split_sources[split] = sorted(set(sources.tolist()))

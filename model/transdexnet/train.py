@@ -1,4 +1,4 @@
-"""Training: python -m transdexnet.train --config tiny|full|FILE.json --data DIR --out RUN
+"""Training: python -m transdexnet.train --config tiny|light|full|FILE.json --data DIR --out RUN
 
 Defaults are the paper's: AdamW, lr 1e-4, batch 32, 200 epochs. CUDA when present. Each epoch writes
 RUN/ckpt.pt (model, optimiser, epoch, RNG state, config), a row of RUN/log.csv and RUN/loss.png;
@@ -33,7 +33,7 @@ LOG_FIELDS = ["epoch", "step", "seconds", "train_total", "train_joint_human", "t
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(prog="python -m transdexnet.train", description=__doc__.splitlines()[0])
-    p.add_argument("--config", default="full", help="tiny, full or a JSON file of model config fields")
+    p.add_argument("--config", default="full", help="tiny, light, full or a JSON file of model config fields")
     p.add_argument("--variant", choices=VARIANTS, help="override the config's variant (default pre-align-shared)")
     p.add_argument("--data", required=True, type=Path, help="dataset directory (meta.json, train/, val/)")
     p.add_argument("--out", required=True, type=Path, help="run directory (checkpoint, log.csv, loss.png)")
@@ -42,6 +42,10 @@ def parse_args(argv=None):
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--weight-decay", type=float, default=0.05)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--query-init-std", type=float, metavar="STD",
+                   help="draw the decoders' joint queries from N(0, STD^2) instead of the model's N(0, 0.02^2) "
+                   "(1 is DETR's: the joints start distinguishable and the decoder leaves its symmetric "
+                   "plateau sooner; docs/TRANSDEXNET.md, Training)")
     p.add_argument("--weights", type=json.loads, default={}, help='loss weights as JSON, e.g. {"consistency": 0.5}')
     p.add_argument("--max-steps", type=int, help="stop after this many optimiser steps in total")
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
@@ -56,6 +60,18 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
+
+
+def reinit_queries(net, std: float) -> None:
+    """The joint queries are the decoder's only per-joint input. At the model's 0.02 they are small
+    against the image features every query receives alike, so all 22 outputs start as nearly the same
+    function of the image and training first sits on a plateau that fits only the label means."""
+    if not std > 0:
+        raise SystemExit(f"--query-init-std {std}: must be positive")
+    with torch.no_grad():
+        for branch in (net.human, net.robot):
+            if branch is not None:
+                branch.decoder.queries.normal_(0.0, std)
 
 
 def batch_inputs(batch: dict, device, view_gen: torch.Generator | None):
@@ -125,6 +141,8 @@ def train(args) -> dict:
 
     seed_everything(args.seed)
     net = build(cfg).to(device)
+    if args.query_init_std is not None and not args.resume:
+        reinit_queries(net, args.query_init_std)
     loss_fn = TransDexLoss(joints, weights).to(device)
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     train_set = ShardDataset(args.data, "train", joints, load_robot=cfg.has_robot)
@@ -160,6 +178,8 @@ def train(args) -> dict:
             "epochs": args.epochs, "seed": args.seed, "data": str(args.data), "device": str(device),
             "parameters": count_parameters(net), "inference_parameters": inference_parameters(net),
             "transdexnet_version": __version__}
+    if args.query_init_std is not None:
+        meta["query_init_std"] = args.query_init_std
     (out / "run.json").write_text(json.dumps(meta, indent=1) + "\n")
 
     new_log = not log_path.exists()
