@@ -3,7 +3,16 @@ import json
 import pytest
 import torch
 
-from transdexnet.model import CONFIGS, VARIANTS, build, count_parameters, inference_parameters, load_config
+from transdexnet.model import (
+    CONFIGS,
+    VARIANTS,
+    InferenceBranch,
+    build,
+    count_parameters,
+    inference_macs,
+    inference_parameters,
+    load_config,
+)
 
 # ViT-B/16 without a classifier: the same count as timm's vit_base_patch16_224(num_classes=0):
 # patch conv 590,592 + CLS 768 + positions 197*768 + 12 blocks * 7,087,872 + final LayerNorm 1,536.
@@ -109,3 +118,58 @@ def test_config_from_json(tmp_path):
         load_config("tiny", "pre-align")
     with pytest.raises(ValueError, match="not a multiple"):
         load_config("tiny").__class__(width=100, vit_heads=12)
+
+
+def vit_parameters(patch: int, d: int, layers: int, ratio: int = 4) -> int:
+    """Patch conv + CLS + positions + pre-LN blocks (2 LayerNorms, qkv, proj, MLP) + final LayerNorm."""
+    tokens = 1 + (224 // patch) ** 2
+    block = 2 * 2 * d + (3 * d * d + 3 * d) + (d * d + d) + (ratio * d * d + ratio * d) + (ratio * d * d + d)
+    return (3 * patch * patch * d + d) + d + tokens * d + layers * block + 2 * d
+
+
+def decoder_parameters(d: int, layers: int, ratio: int = 4, queries: int = 22) -> int:
+    """Queries + blocks (4 LayerNorms, self-attention, cross-attention q / kv / proj, MLP) + final LayerNorm."""
+    attention = 4 * d * d + 4 * d
+    block = 4 * 2 * d + attention + attention + (ratio * d * d + ratio * d) + (ratio * d * d + d)
+    return queries * d + layers * block + 2 * d
+
+
+def test_light_config_counts():
+    cfg = CONFIGS["light"]
+    assert (cfg.patch_size, cfg.width, cfg.vit_layers, cfg.vit_heads, cfg.decoder_layers, cfg.decoder_heads) == (
+        16, 128, 6, 4, 2, 4)
+    assert cfg.variant == "pre-align-shared" and cfg.image_size == 224
+    # The formulas give the paper's counts at full size (timm's ViT-B/16, the decoder above) ...
+    assert vit_parameters(16, 768, 12) == VIT_B16 and decoder_parameters(768, 8) == DECODER
+    # ... and light's.
+    net = build(cfg, "meta")
+    vit, dec, align, head = vit_parameters(16, 128, 6), decoder_parameters(128, 2), 128 * 128 + 3 * 128, 129
+    assert count_parameters(net.human.vit) == vit == 1_313_664
+    assert count_parameters(net.human.decoder) == dec == 532_736
+    assert count_parameters(net.align) == align and count_parameters(net.head) == head
+    assert inference_parameters(net) == vit + align + dec + head == 1_863_297
+    assert count_parameters(net) == 2 * vit + align + 2 * dec + head == 3_709_697
+    out = net(torch.empty(1, 3, 224, 224, device="meta"), None)
+    assert out["human"].shape == (1, 22) and out["feature_human"].shape == (1, 128)
+
+
+@pytest.mark.parametrize("name,variant", [("tiny", v) for v in VARIANTS] + [("light", None), ("full", None)])
+def test_inference_macs_match_torchs_flop_counter(name, variant):
+    from torch.utils.flop_counter import FlopCounterMode
+
+    cfg = load_config(name, variant)
+    branch = InferenceBranch(build(cfg, "meta")).eval()  # meta: shapes only, no memory or arithmetic
+    with FlopCounterMode(display=False) as counter:
+        branch(torch.empty(1, 3, 224, 224, device="meta"))
+    macs = inference_macs(cfg)
+    assert counter.get_total_flops() == 2 * macs["total"] == 2 * sum(v for k, v in macs.items() if k != "total")
+
+
+def test_inference_macs_of_the_named_configs():
+    full = inference_macs(CONFIGS["full"])
+    # ViT-B/16's 17.56 GMAC (timm's published 17.6 "GFLOPs" count multiply-adds), the 8-layer decoder
+    # 3.37 GMAC: its 22 queries' projections and MLPs (1.45) and the image tokens' keys and values (1.86).
+    assert full["patch_embedding"] + full["vit_blocks"] == 17_563_060_224
+    assert full["decoder"] == 3_371_655_168 and full["total"] == 21_050_927_616
+    assert inference_macs(CONFIGS["light"])["total"] == 339_969_280  # 1/62 of full
+    assert inference_macs(CONFIGS["tiny"])["total"] == 19_143_040

@@ -98,7 +98,7 @@ CONFIGS = {
 
 
 def load_config(spec: str, variant: str | None = None) -> ModelConfig:
-    """'tiny', 'full' or a JSON file of ModelConfig fields (a "base" key starts from a named config)."""
+    """'tiny', 'light', 'full' or a JSON file of ModelConfig fields (a "base" key starts from a named config)."""
     if spec in CONFIGS:
         cfg = CONFIGS[spec]
     else:
@@ -325,9 +325,46 @@ def inference_parameters(net: TransDexNet) -> int:
     return sum(count_parameters(m) for m in parts)
 
 
+def inference_macs(cfg: ModelConfig) -> dict[str, int]:
+    """Multiply-accumulates of one image through the exported branch, by part: every matmul, the
+    attention products and the patch convolution (what torch.utils.flop_counter counts, FLOPs = 2 x
+    MACs; model/tests/test_model.py checks it). LayerNorm, softmax, GELU and the additions are left
+    out: they are O(tokens x width), under 1 % here."""
+    d, r, q = cfg.width, cfg.mlp_ratio, cfg.n_joints
+    n = 1 + (cfg.image_size // cfg.patch_size) ** 2  # tokens: CLS + patches
+    patches = n - 1
+    block = 3 * n * d * d + 2 * n * n * d + n * d * d + 2 * r * n * d * d  # qkv, QK^T and AV, proj, MLP
+    decoder_block = (
+        3 * q * d * d + 2 * q * q * d + q * d * d  # self-attention over the queries
+        + q * d * d + 2 * n * d * d + 2 * q * n * d + q * d * d  # cross-attention to the n tokens
+        + 2 * r * q * d * d  # MLP
+    )
+    align = {"pre": n * d * d, "post": q * d * d, None: 0}[cfg.align]
+    parts = {
+        "patch_embedding": patches * 3 * cfg.patch_size**2 * d,
+        "vit_blocks": cfg.vit_layers * block,
+        "alignment": align,
+        "decoder": cfg.decoder_layers * decoder_block,
+        "head": q * d,
+    }
+    parts["total"] = sum(parts.values())
+    return parts
+
+
 def build(cfg: ModelConfig, device: str | torch.device = "cpu") -> TransDexNet:
     with torch.device(device):
         return TransDexNet(cfg)
+
+
+# The smaller backbone the paper leaves to future work, sized for CPU inference (docs/TRANSDEXNET.md,
+# "Light configuration"): 16-px patches as ViT-B/16 (14x14 tokens: a finger stays several tokens wide),
+# width 128 (head dimension 32), 6 ViT layers, a 2-layer decoder; 0.34 GMAC per image, 1/62 of full's.
+# Added here, below the network's code, on purpose: the dynamo exporter records source line numbers in
+# the ONNX file, and lines inserted above the forward methods would change the shipped model's bytes
+# when scripts/train-shipped-model.sh rebuilds it.
+CONFIGS["light"] = ModelConfig(
+    name="light", patch_size=16, width=128, vit_layers=6, vit_heads=4, decoder_layers=2, decoder_heads=4
+)
 
 
 __all__ = [
@@ -338,6 +375,7 @@ __all__ = [
     "InferenceBranch",
     "build",
     "count_parameters",
+    "inference_macs",
     "inference_parameters",
     "load_config",
 ]
