@@ -5,8 +5,19 @@ import onnx
 import pytest
 import torch
 
-from transdexnet.export import ATOL, INPUT, OUTPUT, ExportError, load_checkpoint, ort_session, verify
-from transdexnet.model import InferenceBranch
+from transdexnet import bench
+from transdexnet.export import (
+    ATOL,
+    INPUT,
+    OUTPUT,
+    ExportError,
+    load_checkpoint,
+    main,
+    ort_session,
+    verify,
+    weights_digest,
+)
+from transdexnet.model import CONFIGS, InferenceBranch, build
 from transdexnet.spec import load_joint_table
 
 
@@ -85,3 +96,31 @@ def test_only_robot_exports_and_evaluates_its_robot_branch(tmp_path, synthetic_d
     with torch.no_grad():
         want = net.branch("robot", torch.from_numpy(views).permute(0, 3, 1, 2).float() / 255)[0].numpy()
     assert np.abs(pred - want).max() <= ATOL
+
+
+def test_random_init_export_for_benchmarks_and_its_timing(tmp_path, capsys):
+    """`export --random-init`: seeded untrained weights with the real contract, labelled as untrained;
+    `transdexnet.bench` times it."""
+    path = tmp_path / "bench" / "tiny.onnx"
+    assert main(["--random-init", "tiny", "--seed", "3", "--out", str(path)]) == 0
+    meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert meta["transdexnet.joint_names"].split(",") == list(load_joint_table().names)
+    assert meta["transdexnet.units"] == "rad" and meta["transdexnet.epoch"] == "0"
+    assert "random initialisation, torch seed 3" in meta["transdexnet.weights"]
+    assert json.loads(meta["transdexnet.config"])["name"] == "tiny"
+    torch.manual_seed(3)
+    assert meta["transdexnet.weights_sha256_16"] == weights_digest(build(CONFIGS["tiny"]))  # the seed's weights
+    report = json.loads(path.with_suffix(".export.json").read_text())
+    assert max(report["max_abs_diff_vs_torch"].values()) <= ATOL
+    out = tmp_path / "bench.json"
+    assert bench.main([str(path), "--threads", "1", "--runs", "3", "--repeats", "2", "--json", str(out)]) == 0
+    (row,) = json.loads(out.read_text())
+    assert row["threads"] == 1 and row["runs"] == 6 and len(row["block_medians_ms"]) == 2
+    assert 0 < row["min_ms"] <= row["median_ms"] and row["bytes"] == path.stat().st_size
+    assert "tiny.onnx" in capsys.readouterr().out
+    # A checkpoint and --random-init together, or neither, is a usage error; a bad config is named.
+    for argv in ([str(path), "--random-init", "tiny", "--out", str(path)], ["--out", str(path)]):
+        with pytest.raises(SystemExit):
+            main(argv)
+    assert main(["--random-init", "huge", "--out", str(path)]) == 1
+    assert "neither one of" in capsys.readouterr().err

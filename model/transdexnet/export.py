@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from . import __version__
-from .model import InferenceBranch, ModelConfig, build, inference_parameters
+from .model import InferenceBranch, ModelConfig, build, inference_parameters, load_config
 from .spec import load_joint_table
 
 INPUT = "image"
@@ -150,6 +150,22 @@ def export(ckpt: Path, out: Path, int8: bool = False, data: Path | None = None) 
     joints = load_joint_table()
     if ck.get("joint_names", list(joints.names)) != list(joints.names):
         raise ExportError(f"{ckpt}: trained for joints {ck['joint_names']}, the hand spec has {list(joints.names)}")
+    return export_net(net, out, int8, data, epoch=str(ck.get("epoch", "")))
+
+
+def export_random(cfg: ModelConfig, out: Path, seed: int = 0, int8: bool = False) -> dict:
+    """The inference branch of `cfg` with its seeded random initial weights: a model with the real
+    graph, size and contract for speed benchmarks (scripts/bench-models.sh), no hand model. Its
+    metadata says so (transdexnet.weights)."""
+    torch.manual_seed(seed)
+    net = build(cfg).eval()
+    return export_net(net, out, int8, None, epoch="0",
+                      weights=f"random initialisation, torch seed {seed}: for speed benchmarks only, not trained")
+
+
+def export_net(net, out: Path, int8: bool = False, data: Path | None = None, epoch: str = "",
+               weights: str | None = None) -> dict:
+    joints = load_joint_table()
     cfg = net.cfg
     metadata = {
         "transdexnet.joint_names": ",".join(joints.names),
@@ -161,9 +177,11 @@ def export(ckpt: Path, out: Path, int8: bool = False, data: Path | None = None) 
         "transdexnet.config": json.dumps(cfg.to_dict(), sort_keys=True),
         "transdexnet.version": __version__,
         "transdexnet.weights_sha256_16": weights_digest(net),
-        "transdexnet.epoch": str(ck.get("epoch", "")),
+        "transdexnet.epoch": epoch,
         "transdexnet.parameters": str(inference_parameters(net)),
     }
+    if weights is not None:
+        metadata["transdexnet.weights"] = weights
     out.parent.mkdir(parents=True, exist_ok=True)
     export_onnx(net, out, metadata)
     inputs = sample_inputs(cfg.image_size, data)
@@ -179,13 +197,26 @@ def export(ckpt: Path, out: Path, int8: bool = False, data: Path | None = None) 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m transdexnet.export", description=__doc__.splitlines()[0])
-    p.add_argument("checkpoint", type=Path)
+    p.add_argument("checkpoint", type=Path, nargs="?", help="RUN/ckpt.pt (or --random-init)")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--int8", action="store_true", help="also write OUT.int8.onnx (dynamic per-channel int8)")
     p.add_argument("--data", type=Path, help="dataset directory: verify on its test images too")
+    p.add_argument("--random-init", metavar="CONFIG",
+                   help="no checkpoint: export CONFIG (tiny, light, full or a JSON file) with seeded random "
+                   "weights, for speed benchmarks")
+    p.add_argument("--seed", type=int, default=0, help="torch seed of --random-init's weights")
     args = p.parse_args(argv)
+    if (args.checkpoint is None) == (args.random_init is None):
+        p.error("give a checkpoint or --random-init CONFIG, not both")
     try:
-        report = export(args.checkpoint, args.out, args.int8, args.data)
+        if args.random_init is not None:
+            try:
+                cfg = load_config(args.random_init)
+            except ValueError as e:
+                raise ExportError(str(e)) from e
+            report = export_random(cfg, args.out, args.seed, args.int8)
+        else:
+            report = export(args.checkpoint, args.out, args.int8, args.data)
     except ExportError as e:
         print(f"export failed: {e}", file=sys.stderr)
         return 1
