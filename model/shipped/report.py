@@ -141,7 +141,13 @@ def main(argv=None) -> int:
     # The model and the circular HandIK row through transdexnet.evaluate itself.
     report = evaluate([a.model], a.data, "test", baseline, out=None, plots=False)
     ds, truth, keys = split_truth(a.data, "test", joints)
-    results = {"TransDexNet-tiny": report["results"].pop(a.model.stem)}
+    # The model's row is named after its configuration (TransDexNet-tiny for the shipped model).
+    entry = report["results"].pop(a.model.stem)
+    config_name = (entry.get("config") or {}).get("name", "tiny")
+    label = f"TransDexNet-{config_name}"
+    NOTES.setdefault(label, f"the {config_name} configuration trained by this recipe (ONNX Runtime, CPU): "
+                     "human crop -> 22 joints")
+    results = {label: entry}
     results["HandIK raw (circular)"] = report["results"].pop("HandIK")
     results["HandIK filtered"] = scored(hk_full["filtered"], truth, keys, names)
     results["HandIK lite"] = scored(hk_lite["raw"], truth, keys, names)
@@ -161,7 +167,7 @@ def main(argv=None) -> int:
     e = np.abs(np.stack([hk_full["raw"][k] for k in keys]) - truth).mean(axis=1)
     early = np.array([f - first[s] < fps for s, f in keys])
     transient = {"first_second_mean_rad": float(e[early].mean()), "rest_mean_rad": float(e[~early].mean())}
-    results["TransDexNet-tiny"]["model"] = a.model.name
+    results[label]["model"] = a.model.name
     for k in ("HandIK raw (circular)",):
         results[k]["model"] = "landmarks (full) -> teleopd retarget --mode position, per test clip"
     for k, r in results.items():
