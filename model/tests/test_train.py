@@ -67,7 +67,7 @@ def test_tiny_training_learns_each_joint_not_the_label_mean(tmp_path):
     trained model's error must be well under the mean predictor's, on its training images and on
     held-out ones, and the same run with lr 0 (its initial weights) must not be."""
     data = write_synthetic(tmp_path / "d", 96, seed=4)
-    # --query-init-std 1: with the model's 0.02 the decoder needs 700-1000 steps to leave its
+    # --query-init-std 1: with the model's 0.02 the decoder needs 600-900 steps to leave its
     # plateau, over a minute here; from N(0, 1) 400 steps reach a ratio of 0.2-0.3 (seeds 0-2;
     # docs/TRANSDEXNET.md, "Tests").
     common = ["--config", "tiny", "--variant", "only-human", "--data", str(data), "--batch-size", "8",
