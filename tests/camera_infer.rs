@@ -218,11 +218,16 @@ fn a_model_emitting_nan_or_values_far_outside_the_limits_is_held_and_counted() {
         // Nothing the model said reached the hand: every command is the
         // held one (the rest pose the chain starts from), finite, in limits,
         // and every target says why it was held.
-        let mut cmds = Vec::new();
-        drain(&commands, &mut cmds);
-        let mut tgts = Vec::new();
-        drain(&targets, &mut tgts);
-        assert!(!tgts.is_empty(), "{name}: no targets");
+        let (mut cmds, mut tgts) = (Vec::new(), Vec::new());
+        // The counts above may be reached before this test's inlets saw
+        // anything: collect a few frames' worth after them.
+        let end = Instant::now() + Duration::from_secs(30);
+        while tgts.len() < 5 && Instant::now() < end {
+            std::thread::sleep(Duration::from_millis(20));
+            drain(&commands, &mut cmds);
+            drain(&targets, &mut tgts);
+        }
+        assert!(!tgts.is_empty(), "{name}: no targets\n{}", d.stderr());
         let want = if name == "nan.onnx" {
             filter_outcome::REJECTED_NON_FINITE
         } else {
