@@ -28,15 +28,16 @@
 //! MediaPipe needs `.venv-mediapipe` (scripts/landmark-reference/README.md);
 //! without it only our side is measured and the command to make it is printed.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use nix::time::{ClockId, clock_gettime};
+use nix::time::ClockId;
 use serde_json::{Value, json};
 use teleopd_benches::processes::{Stats, cpu_model, loadavg};
+use teleopd_benches::video::{H, W, cpu_ns, decode_video};
 use teleopd_benches::workspace_root;
 use teleopd_hand_landmarker::{
     FrameHands, HandLandmarker, HandModels, LandmarkTensors, ModelError, OnnxHandModels, RgbView,
@@ -87,47 +88,6 @@ struct Cli {
     /// Passed by `cargo bench`; without it (`cargo test --benches`) a short smoke run.
     #[arg(long, hide = true)]
     bench: bool,
-}
-
-const W: usize = 1280;
-const H: usize = 720;
-
-fn cpu_ns(clock: ClockId) -> u64 {
-    let t = clock_gettime(clock).expect("clock_gettime");
-    t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
-}
-
-fn decode_video(path: &Path, frames: usize) -> Result<Vec<Vec<u8>>> {
-    let mut child = Command::new("ffmpeg")
-        .args(["-v", "error", "-i"])
-        .arg(path)
-        .args(["-frames:v", &frames.to_string()])
-        .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .spawn()
-        .context("ffmpeg (scripts/system-deps.sh installs it)")?;
-    let mut out = child.stdout.take().context("ffmpeg stdout")?;
-    let mut all = Vec::with_capacity(frames);
-    loop {
-        let mut frame = vec![0u8; W * H * 3];
-        if out.read_exact(&mut frame).is_err() {
-            break;
-        }
-        all.push(frame);
-    }
-    if !child.wait()?.success() {
-        bail!("ffmpeg failed on {}", path.display());
-    }
-    if all.len() < frames {
-        bail!(
-            "{}: {} frames of {W}×{H} wanted, {} decoded",
-            path.display(),
-            frames,
-            all.len()
-        );
-    }
-    Ok(all)
 }
 
 /// What the models gave on one frame, in call order (replayed later).

@@ -6,6 +6,7 @@
 //! Nothing here reads `/work/shared` or `/work/scratch`: reference files come in as arguments.
 
 pub mod processes;
+pub mod video;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

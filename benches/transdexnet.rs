@@ -29,15 +29,16 @@
 //! Models: by default the shipped tiny model and every .onnx under
 //! models/bench/ (scripts/bench-models.sh). Without `.venv` only ours runs.
 
-use std::io::{BufRead, BufReader, BufWriter, Read, Write};
+use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use nix::time::{ClockId, clock_gettime};
+use nix::time::ClockId;
 use serde_json::{Value, json};
 use teleopd_benches::processes::{cpu_model, loadavg};
+use teleopd_benches::video::{H, W, cpu_ns, decode_video};
 use teleopd_benches::workspace_root;
 use teleopd_hand_landmarker::{
     Execution, FrameHands, HandLandmarker, OnnxHandModels, PixelRect, RgbView, RuntimeSettings,
@@ -93,48 +94,9 @@ struct Cli {
     bench: bool,
 }
 
-const W: usize = 1280;
-const H: usize = 720;
 /// Untimed model runs per side before a case's rounds (ORT's first runs
 /// allocate and pick kernels).
 const MODEL_WARMUP: usize = 3;
-
-fn cpu_ns(clock: ClockId) -> u64 {
-    let t = clock_gettime(clock).expect("clock_gettime");
-    t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
-}
-
-fn decode_video(path: &Path, frames: usize) -> Result<Vec<Vec<u8>>> {
-    let mut child = Command::new("ffmpeg")
-        .args(["-v", "error", "-i"])
-        .arg(path)
-        .args(["-frames:v", &frames.to_string()])
-        .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .spawn()
-        .context("ffmpeg (scripts/system-deps.sh installs it)")?;
-    let mut out = child.stdout.take().context("ffmpeg stdout")?;
-    let mut all = Vec::with_capacity(frames);
-    loop {
-        let mut frame = vec![0u8; W * H * 3];
-        if out.read_exact(&mut frame).is_err() {
-            break;
-        }
-        all.push(frame);
-    }
-    if !child.wait()?.success() {
-        bail!("ffmpeg failed on {}", path.display());
-    }
-    if all.len() < frames {
-        bail!(
-            "{}: {frames} frames of {W}×{H} wanted, {} decoded",
-            path.display(),
-            all.len()
-        );
-    }
-    Ok(all)
-}
 
 fn view(f: &[u8]) -> RgbView<'_> {
     RgbView::new(f, W, H, 3 * W).expect("frame size")
