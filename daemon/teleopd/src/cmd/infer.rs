@@ -4,8 +4,7 @@
 //! The output is the model's own (unfiltered, unclamped: what evaluation
 //! wants); the daemon's stage sends it through the filter chain.
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
@@ -66,13 +65,7 @@ pub fn run(args: InferArgs) -> Result<()> {
         ..Settings::default()
     });
     let core = teleopd_stages::CameraHands::new("infer", "offline", args.source.mirrored);
-    let mut out: Box<dyn Write> = if args.output.as_os_str() == "-" {
-        Box::new(std::io::stdout().lock())
-    } else {
-        Box::new(BufWriter::new(File::create(&args.output).with_context(
-            || format!("creating {}", args.output.display()),
-        )?))
-    };
+    let mut out = crate::cmd::retarget::open_output(&args.output)?;
     let source = args
         .source
         .input

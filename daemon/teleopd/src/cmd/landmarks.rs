@@ -308,13 +308,7 @@ pub fn run(args: LandmarksArgs) -> Result<()> {
     });
     let core = teleopd_stages::CameraHands::new("landmarks", "offline", args.source.mirrored);
 
-    let mut out: Box<dyn Write> = if args.output.as_os_str() == "-" {
-        Box::new(std::io::stdout().lock())
-    } else {
-        Box::new(BufWriter::new(File::create(&args.output).with_context(
-            || format!("creating {}", args.output.display()),
-        )?))
-    };
+    let mut out = crate::cmd::retarget::open_output(&args.output)?;
     let mut hands_out = match &args.hands {
         Some(p) => Some(BufWriter::new(
             File::create(p).with_context(|| format!("creating {}", p.display()))?,

@@ -148,7 +148,8 @@ pub fn read_hand(
     Ok((frame.t, hand.points))
 }
 
-fn open_output(path: &PathBuf) -> Result<Box<dyn Write>> {
+/// `path` for writing, buffered; `-` is standard output.
+pub(crate) fn open_output(path: &Path) -> Result<Box<dyn Write>> {
     Ok(if path.as_os_str() == "-" {
         Box::new(BufWriter::new(std::io::stdout()))
     } else {
